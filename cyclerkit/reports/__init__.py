@@ -1,0 +1,1 @@
+"""Plots and HTML/PDF reports (matplotlib, non-interactive backend)."""

@@ -1,0 +1,228 @@
+"""The canonical time-series record of cyclerkit.
+
+Every reader returns a :class:`pandas.DataFrame` whose columns are Battery
+Data Format (BDF, Battery Data Alliance, ontology 1.3) machine names with
+fixed units, plus a :class:`RecordMetadata`.
+
+Sign convention (BDF's, used everywhere in cyclerkit):
+``current_ampere > 0`` charges the cell, ``< 0`` discharges it.
+"""
+from __future__ import annotations
+
+import dataclasses
+import datetime as _dt
+import json
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+#: Required columns: every reader produces them.
+REQUIRED = ("test_time_second", "voltage_volt", "current_ampere")
+
+#: Canonical column -> numpy dtype.  Columns not present in a source are absent
+#: from the frame (not filled with NaN), except where documented.
+COLUMNS: dict[str, str] = {
+    "test_time_second": "float64",
+    "voltage_volt": "float64",
+    "current_ampere": "float64",
+    "unix_time_second": "float64",
+    "step_count": "int64",
+    "step_id": "int64",
+    "cycle_count": "int64",
+    "step_type": "category",
+    "step_time_second": "float64",
+    "record_index": "int64",
+    "ambient_temperature_celsius": "float64",
+    "surface_temperature_celsius": "float64",
+    "temperature_t1_celsius": "float64",
+    "temperature_t2_celsius": "float64",
+    "temperature_t3_celsius": "float64",
+    "temperature_t4_celsius": "float64",
+    "power_watt": "float64",
+    "charging_capacity_ah": "float64",
+    "discharging_capacity_ah": "float64",
+    "charging_energy_wh": "float64",
+    "discharging_energy_wh": "float64",
+    "net_capacity_ah": "float64",
+    "step_net_capacity_ah": "float64",
+    "step_cumulative_capacity_ah": "float64",
+    "step_cumulative_energy_wh": "float64",
+    "schedule_charging_capacity_ah": "float64",
+    "schedule_discharging_capacity_ah": "float64",
+    "schedule_charging_energy_wh": "float64",
+    "schedule_discharging_energy_wh": "float64",
+    "internal_resistance_ohm": "float64",
+    "dc_internal_resistance_ohm": "float64",
+    "ac_internal_resistance_ohm": "float64",
+    "frequency_hertz": "float64",
+    "real_impedance_ohm": "float64",
+    "imaginary_impedance_ohm": "float64",
+}
+
+#: Preferred BDF labels ("Quantity / unit") for the machine names above.
+PREFERRED_LABELS: dict[str, str] = {
+    "test_time_second": "Test Time / s",
+    "voltage_volt": "Voltage / V",
+    "current_ampere": "Current / A",
+    "unix_time_second": "Unix Time / s",
+    "step_count": "Step Count / 1",
+    "step_id": "Step ID",
+    "cycle_count": "Cycle Count / 1",
+    "step_type": "Step Type",
+    "step_time_second": "Step Time / s",
+    "record_index": "Record Index / 1",
+    "ambient_temperature_celsius": "Ambient Temperature / degC",
+    "surface_temperature_celsius": "Surface Temperature / degC",
+    "temperature_t1_celsius": "Temperature T1 / degC",
+    "temperature_t2_celsius": "Temperature T2 / degC",
+    "temperature_t3_celsius": "Temperature T3 / degC",
+    "temperature_t4_celsius": "Temperature T4 / degC",
+    "power_watt": "Power / W",
+    "charging_capacity_ah": "Charging Capacity / Ah",
+    "discharging_capacity_ah": "Discharging Capacity / Ah",
+    "charging_energy_wh": "Charging Energy / Wh",
+    "discharging_energy_wh": "Discharging Energy / Wh",
+    "net_capacity_ah": "Net Capacity / Ah",
+    "step_net_capacity_ah": "Step Net Capacity / Ah",
+    "step_cumulative_capacity_ah": "Step Cumulative Capacity / Ah",
+    "step_cumulative_energy_wh": "Step Cumulative Energy / Wh",
+    "schedule_charging_capacity_ah": "Schedule Charging Capacity / Ah",
+    "schedule_discharging_capacity_ah": "Schedule Discharging Capacity / Ah",
+    "schedule_charging_energy_wh": "Schedule Charging Energy / Wh",
+    "schedule_discharging_energy_wh": "Schedule Discharging Energy / Wh",
+    "internal_resistance_ohm": "Internal Resistance / ohm",
+    "dc_internal_resistance_ohm": "DC Internal Resistance / ohm",
+    "ac_internal_resistance_ohm": "AC Internal Resistance / ohm",
+    "frequency_hertz": "Frequency / Hz",
+    "real_impedance_ohm": "Real Impedance / ohm",
+    "imaginary_impedance_ohm": "Imaginary Impedance / ohm",
+}
+
+#: Canonical step types (BDF "Common values" plus cyclerkit's).
+STEP_TYPES = ("REST", "CC_CHG", "CC_DCH", "CV_CHG", "CV_DCH", "CCCV_CHG", "CCCV_DCH",
+              "CHG", "DCH", "OCV", "EIS", "OTHER")
+
+#: Temperature columns in the order a characterisation prefers them
+#: (cell surface first, then aux thermocouples, then the chamber).
+TEMPERATURE_PREFERENCE = ("surface_temperature_celsius", "temperature_t1_celsius",
+                          "temperature_t2_celsius", "ambient_temperature_celsius")
+
+
+@dataclass
+class RecordMetadata:
+    """What a reader learnt about a file besides the time series.
+
+    Attributes
+    ----------
+    source_path : str
+        File that was read.
+    format : str
+        Detected (or forced) layout name, e.g. ``"maccor_txt"``.
+    software_version : str or None
+        Cycler software / version where the file says it.
+    channel, cell_id : str or None
+        Tester channel and cell name / barcode where the file says them.
+    start_time_utc : datetime or None
+        Test start as an aware UTC datetime.
+    timezone : str
+        Zone in which naive wall-clock timestamps were interpreted.
+    source_current_sign : str
+        How the source signs current, e.g. ``"positive = charge"``,
+        ``"magnitude + state column 'State'"``.
+    units : dict
+        Source unit of each canonical column, e.g. ``{"current_ampere": "mA"}``.
+    conversions : list of str
+        Human-readable list of what was converted (units, sign, time).
+    warnings : list of str
+        Problems found while reading that did not stop it.
+    column_map : dict
+        Canonical column -> source column header.
+    extra : dict
+        Anything else the preamble held (procedure, comments, ...).
+    """
+
+    source_path: str
+    format: str
+    software_version: str | None = None
+    channel: str | None = None
+    cell_id: str | None = None
+    start_time_utc: _dt.datetime | None = None
+    timezone: str = "UTC"
+    source_current_sign: str = "positive = charge"
+    units: dict[str, str] = field(default_factory=dict)
+    conversions: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    column_map: dict[str, str] = field(default_factory=dict)
+    extra: dict[str, Any] = field(default_factory=dict)
+
+    def warn(self, message: str) -> None:
+        """Record a warning (kept in order, duplicates dropped)."""
+        if message not in self.warnings:
+            self.warnings.append(message)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["start_time_utc"] = None if self.start_time_utc is None else self.start_time_utc.isoformat()
+        d["extra"] = {k: _jsonable(v) for k, v in self.extra.items()}
+        return d
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> "RecordMetadata":
+        d = dict(d)
+        st = d.get("start_time_utc")
+        if st:
+            d["start_time_utc"] = _dt.datetime.fromisoformat(st)
+        known = {f.name for f in dataclasses.fields(cls)}
+        return cls(**{k: v for k, v in d.items() if k in known})
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2, ensure_ascii=False)
+
+
+def _jsonable(v: Any) -> Any:
+    if isinstance(v, (str, int, float, bool)) or v is None:
+        return v
+    if isinstance(v, (np.integer, np.floating)):
+        return v.item()
+    if isinstance(v, dict):
+        return {str(k): _jsonable(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_jsonable(x) for x in v]
+    return str(v)
+
+
+def canonical_order(df: pd.DataFrame) -> pd.DataFrame:
+    """Return *df* with canonical columns first (in :data:`COLUMNS` order),
+    cast to their canonical dtypes; unknown columns are kept after them."""
+    cols = [c for c in COLUMNS if c in df.columns] + [c for c in df.columns if c not in COLUMNS]
+    out = df[cols]
+    casts = {}
+    for c in cols:
+        want = COLUMNS.get(c)
+        if want is None or str(out[c].dtype) == want:
+            continue
+        casts[c] = want
+    if casts:
+        out = out.astype(casts)
+    return out.reset_index(drop=True)
+
+
+def add_step_count(df: pd.DataFrame) -> pd.DataFrame:
+    """Add ``step_count`` (starts at 1, +1 at every new step execution, never
+    repeats) from ``step_id`` changes, or from ``step_type`` changes when the
+    source has no step number."""
+    key = None
+    for c in ("step_id", "step_type"):
+        if c in df.columns:
+            key = df[c]
+            break
+    if key is None:
+        return df
+    k = key.to_numpy()
+    change = np.ones(len(k), dtype=bool)
+    if len(k) > 1:
+        change[1:] = k[1:] != k[:-1]
+    df["step_count"] = np.cumsum(change).astype("int64")
+    return df
