@@ -1,0 +1,212 @@
+"""Readers for cycler exports, detected from content.
+
+>>> from cyclerkit.parsers import read            # doctest: +SKIP
+>>> df, meta = read("run.csv")                     # doctest: +SKIP
+
+Every reader returns the canonical record (see :mod:`cyclerkit.schema`):
+BDF column names and units, ``current_ampere > 0`` on charge.
+
+Detection works in stages, like the Battery Data Format's reader:
+
+1. binary magic bytes (Parquet, XLSX zip, MATLAB, Access ``.res``,
+   BioLogic ``.mpr``, Neware ``.ndax``);
+2. preamble tokens of text layouts (``EC-Lab ASCII FILE``, ``Today's
+   Date``, ``~Resultfile from Basytec``, ``[Summary]`` ...);
+3. header scores: every remaining layout scores the header lines; the best
+   wins, a tie is broken by layout priority and otherwise reported.
+
+``format=`` skips detection.  An unknown file raises
+:class:`~cyclerkit.errors.UnknownFormatError` saying what was seen and which
+formats were considered.
+"""
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import Iterable
+
+import pandas as pd
+
+from ..errors import ParseError, UnknownFormatError
+from ..schema import RecordMetadata
+from . import arbin, basytec, bdf, biologic, bitrode, generic, maccor, neware, novonix
+from ._layout import Column, Layout, StateSign, with_unit  # noqa: F401  (re-exported for layout authors)
+from ._text import find_header, looks_binary, read_delimited, read_head
+
+#: Every delimited-text layout, by name.
+TEXT_LAYOUTS: dict[str, Layout] = {
+    lay.name: lay
+    for mod in (arbin, bitrode, maccor, biologic, neware, basytec, novonix, bdf)
+    for lay in mod.LAYOUTS
+}
+
+#: Readers of non-text formats: name -> (module attribute path, description).
+BINARY_FORMATS = {
+    "parquet": "cyclerkit Parquet / BDF Parquet (metadata in the file)",
+    "xlsx": "Excel workbook: Arbin Channel_* sheets, Neware record sheet",
+    "matlab": "MATLAB .mat struct of measurement vectors (Panasonic 18650PF, LG M50, ...)",
+    "arbin_res": "Arbin .res (MS Access); needs the optional 'galvani' package and mdbtools",
+    "biologic_mpr": "BioLogic .mpr binary; needs the optional 'galvani' package",
+    "neware_ndax": "Neware .nda/.ndax binary; needs the optional 'fastnda' package",
+}
+
+MAGIC = (
+    (b"PAR1", "parquet"),
+    (b"MATLAB 5.0 MAT-file", "matlab"),
+    (b"\x00\x01\x00\x00Standard Jet DB", "arbin_res"),
+    (b"\x00\x01\x00\x00Standard ACE DB", "arbin_res"),
+    (b"BIO-LOGIC MODULAR FILE", "biologic_mpr"),
+)
+
+
+def formats() -> dict[str, str]:
+    """All format names cyclerkit can read, with a one-line description."""
+    out = {name: lay.description or lay.vendor for name, lay in TEXT_LAYOUTS.items()}
+    out["generic_csv"] = "any delimited text with a column map (--map current=I_mA,...)"
+    out.update(BINARY_FORMATS)
+    return out
+
+
+def _binary_kind(path: Path, raw: bytes) -> str | None:
+    for magic, name in MAGIC:
+        if raw.startswith(magic):
+            return name
+    if raw.startswith(b"\x89HDF"):
+        raise UnknownFormatError(str(path), "HDF5 file (MATLAB v7.3 or Arbin h5): not supported; "
+                                 "re-save MATLAB data with save(..., '-v7') or export to CSV")
+    if raw.startswith(b"PK\x03\x04"):
+        import zipfile
+        try:
+            with zipfile.ZipFile(path) as zf:
+                names = zf.namelist()
+        except zipfile.BadZipFile as exc:
+            raise ParseError(str(path), f"looks like a zip/XLSX file but cannot be opened: {exc}") from exc
+        if any(n.startswith("xl/") for n in names):
+            return "xlsx"
+        if any(n.endswith(".ndc") for n in names):
+            return "neware_ndax"
+        raise UnknownFormatError(str(path), f"zip archive with members {names[:5]}: not a known export")
+    return None
+
+
+def detect(path: str | Path, *, candidates: Iterable[str] | None = None) -> str:
+    """Name of the format of *path*, decided from its content.
+
+    Raises
+    ------
+    UnknownFormatError
+        With what was seen and which formats were considered.
+    """
+    name, _, _ = _detect(Path(path), candidates)
+    return name
+
+
+def _detect(path: Path, candidates: Iterable[str] | None = None):
+    if path.is_dir():
+        raise ParseError(str(path), "is a folder, not a file")
+    if not path.exists():
+        raise ParseError(str(path), "no such file")
+    head = read_head(path)
+    if not head.raw.strip():
+        raise ParseError(str(path), "file is empty")
+    kind = _binary_kind(path, head.raw)
+    if kind is not None:
+        return kind, head, None
+    if looks_binary(head):
+        raise UnknownFormatError(str(path), "binary content that is not a known cycler format "
+                                 f"(first bytes {head.raw[:16]!r}); text formats and "
+                                 f"{sorted(BINARY_FORMATS)} were considered")
+    pool = [TEXT_LAYOUTS[c] for c in candidates] if candidates else list(TEXT_LAYOUTS.values())
+    head_text = "\n".join(head.lines[:60])
+    by_magic = [lay for lay in pool if lay.magic and any(
+        re.search(m, head_text, flags=re.IGNORECASE | re.MULTILINE) for m in lay.magic)]
+    scored = []
+    for lay in (by_magic or pool):
+        if lay.magic and lay not in by_magic:
+            continue
+        hm = find_header(head, lay)
+        if hm is not None:
+            scored.append((hm.score, lay.priority, lay.name, hm))
+    if not scored and by_magic:
+        # a magic token matched but its columns did not: try the rest
+        for lay in pool:
+            if lay.magic:
+                continue
+            hm = find_header(head, lay)
+            if hm is not None:
+                scored.append((hm.score, lay.priority, lay.name, hm))
+    if not scored:
+        first = head.lines[0][:80] if head.lines else ""
+        tried = sorted(lay.name for lay in pool)
+        raise UnknownFormatError(str(path), f"not a known cycler export: first line {first!r}; no header "
+                                 f"matched the formats {tried} (use --format, or generic_csv with --map)")
+    scored.sort(key=lambda s: (s[0], s[1]), reverse=True)
+    best = scored[0]
+    if len(scored) > 1 and abs(scored[1][0] - best[0]) < 1e-9 and scored[1][1] == best[1]:
+        raise UnknownFormatError(str(path), f"ambiguous: formats {best[2]!r} and {scored[1][2]!r} fit the header "
+                                 "equally well; choose one with --format")
+    return best[2], head, best[3]
+
+
+def read(path: str | Path, format: str | None = None, *, tz: str = "UTC",
+         column_map: dict[str, str] | None = None, record: str | None = None,
+         sheet: str | None = None, candidates: Iterable[str] | None = None,
+         ) -> tuple[pd.DataFrame, RecordMetadata]:
+    """Read a cycler export into the canonical record.
+
+    Parameters
+    ----------
+    path
+        File to read.
+    format
+        Force a format (see :func:`formats`); default: detect from content.
+    tz
+        IANA time zone in which naive wall-clock timestamps are interpreted
+        (default UTC; stated in the metadata).
+    column_map
+        For ``generic_csv``: canonical quantity -> source header, e.g.
+        ``{"current": "I_mA", "voltage": "U", "time": "t_h"}`` (units from
+        the header or given as ``"I [mA]"``).
+    record
+        For files holding several records (MATLAB structs with many cells /
+        temperatures): which one, e.g. ``"T25/Cell1"``.
+    sheet
+        For workbooks with several channel sheets: which one.
+
+    Returns
+    -------
+    (pandas.DataFrame, RecordMetadata)
+    """
+    p = Path(path)
+    if column_map is not None or format == "generic_csv":
+        return generic.read_generic_csv(p, column_map or {}, tz=tz)
+    if format is not None:
+        if format in TEXT_LAYOUTS:
+            if not p.exists():
+                raise ParseError(str(p), "no such file")
+            return read_delimited(p, TEXT_LAYOUTS[format], tz=tz)
+        kind, head, hm = format, None, None
+        if format not in BINARY_FORMATS:
+            raise UnknownFormatError(str(p), f"unknown format {format!r}; known: {sorted(formats())}")
+    else:
+        kind, head, hm = _detect(p, candidates)
+        if kind in TEXT_LAYOUTS:
+            return read_delimited(p, TEXT_LAYOUTS[kind], tz=tz, head=head, header=hm)
+    return _read_binary(p, kind, tz=tz, record=record, sheet=sheet)
+
+
+def _read_binary(p: Path, kind: str, *, tz: str, record: str | None, sheet: str | None):
+    if kind == "parquet":
+        from .parquet import read_parquet
+        return read_parquet(p)
+    if kind == "xlsx":
+        from .excel import read_xlsx
+        return read_xlsx(p, tz=tz, sheet=sheet)
+    if kind == "matlab":
+        from .matlab import read_mat
+        return read_mat(p, record=record)
+    from .optional import read_optional
+    return read_optional(p, kind, tz=tz)
+
+
+__all__ = ["read", "detect", "formats", "TEXT_LAYOUTS", "Layout", "Column", "StateSign", "with_unit"]

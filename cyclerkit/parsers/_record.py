@@ -1,0 +1,426 @@
+"""From source columns (already split into arrays) to the canonical record.
+
+Shared by every reader (delimited text, Excel sheets, MATLAB structs): unit
+conversion, durations and timestamps, the sign rule, step counters and the
+sanity checks that turn into warnings with line numbers.
+"""
+from __future__ import annotations
+
+import datetime as _dt
+import re
+from dataclasses import dataclass
+from typing import Callable
+from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
+
+import numpy as np
+import pandas as pd
+
+from ..errors import ParseError
+from ..schema import RecordMetadata, add_step_count, canonical_order
+from . import _units
+from ._layout import Column, Layout, StateSign
+
+#: Canonical targets whose values are plain numbers converted by quantity.
+_NUMERIC_KINDS = {"float", "int"}
+
+
+@dataclass
+class SourceColumn:
+    """One source column ready for conversion."""
+
+    values: np.ndarray  # numeric float64 or object/str
+    header: str
+    unit: str | None
+    spec: Column
+
+
+def _line_mapper(first_line: int, line_numbers: np.ndarray | None) -> Callable[[int], int]:
+    if line_numbers is not None:
+        return lambda row: int(line_numbers[row])
+    return lambda row: int(first_line + row)
+
+
+def parse_duration(values: np.ndarray) -> np.ndarray:
+    """Seconds from duration strings.
+
+    Accepts ``1d 02:18:47.4``, ``  0d 00:00:5.05000019073486``,
+    ``130:57:00`` (hours above 24), ``02:18:47``, ``18:47.5`` and plain
+    numbers (taken as seconds).  Unparseable cells become NaN.
+    """
+    s = pd.Series(values, dtype="string").str.strip()
+    num = pd.to_numeric(s, errors="coerce")
+    parts = s.str.extract(r"^(?:(?P<d>\d+)\s*d\s*)?(?:(?P<h>\d+):)?(?P<m>\d+):(?P<s>\d+(?:[.,]\d*)?)$")
+    d = pd.to_numeric(parts["d"], errors="coerce").fillna(0)
+    h = pd.to_numeric(parts["h"], errors="coerce").fillna(0)
+    m = pd.to_numeric(parts["m"], errors="coerce")
+    sec = pd.to_numeric(parts["s"].str.replace(",", ".", regex=False), errors="coerce")
+    out = d * 86400 + h * 3600 + m * 60 + sec
+    out = out.where(m.notna(), num)
+    return out.to_numpy(dtype="float64", na_value=np.nan)
+
+
+def parse_datetime(values: np.ndarray, formats: tuple[str, ...], *, path: str,
+                   column: str) -> tuple[pd.DatetimeIndex, str]:
+    """Parse wall-clock strings with the first of *formats* that parses the
+    first non-empty value; returns naive timestamps and the format used."""
+    s = pd.Series(values, dtype="string").str.strip().str.strip("\t\"'")
+    first = s.dropna()
+    first = first[first != ""]
+    if first.empty:
+        return pd.DatetimeIndex(pd.to_datetime(pd.Series([pd.NaT] * len(s)))), ""
+    sample = first.iloc[: min(len(first), 50)]
+    for fmt in formats:
+        try:
+            pd.to_datetime(sample, format=fmt)
+        except (ValueError, TypeError):
+            continue
+        return pd.DatetimeIndex(pd.to_datetime(s, format=fmt, errors="coerce")), fmt
+    raise ParseError(path, f"timestamp {first.iloc[0]!r} matches none of the formats {list(formats)}",
+                     column=column)
+
+
+def zone(tz: str) -> ZoneInfo:
+    try:
+        return ZoneInfo(tz)
+    except (ZoneInfoNotFoundError, ValueError) as exc:
+        raise ParseError(None, f"unknown time zone {tz!r} (use an IANA name such as 'Europe/Berlin' or 'UTC')") from exc
+
+
+def to_unix(naive: pd.DatetimeIndex, tz: str) -> np.ndarray:
+    """Unix seconds from naive wall-clock timestamps interpreted in *tz*."""
+    idx = naive.tz_localize(zone(tz), ambiguous="NaT", nonexistent="shift_forward").as_unit("ns")
+    ns = idx.asi8.astype("float64")
+    ns[idx.isna()] = np.nan
+    return ns / 1e9
+
+
+def _state_codes(states: np.ndarray, rule: StateSign) -> tuple[np.ndarray, dict[str, str]]:
+    """+1 charge, -1 discharge, 0 rest, NaN other, per row (vectorised via
+    the few unique state values)."""
+    s = pd.Series(states, dtype="string").str.strip().fillna("")
+    codes, uniques = pd.factorize(s)
+    mapping: dict[str, str] = {}
+    val = np.full(len(uniques), np.nan)
+    for k, u in enumerate(uniques):
+        u = str(u)
+        if any(re.fullmatch(p, u, flags=re.IGNORECASE) for p in rule.charge):
+            val[k], mapping[u] = 1.0, "charge"
+        elif any(re.fullmatch(p, u, flags=re.IGNORECASE) for p in rule.discharge):
+            val[k], mapping[u] = -1.0, "discharge"
+        elif any(re.fullmatch(p, u, flags=re.IGNORECASE) for p in rule.rest):
+            val[k], mapping[u] = 0.0, "rest"
+        else:
+            mapping[u] = "other"
+    out = np.where(codes >= 0, val[np.clip(codes, 0, None)], np.nan)
+    return out, mapping
+
+
+def apply_sign(current: np.ndarray, states: np.ndarray | None, layout: Layout,
+               meta: RecordMetadata, header: str, state_header: str | None) -> np.ndarray:
+    """Return the current with + = charge, deciding by the state column where
+    the layout has one (see :class:`StateSign`)."""
+    if layout.sign is None or states is None:
+        if layout.current_positive == "discharge":
+            meta.source_current_sign = f"signed, positive = discharge ('{header}')"
+            meta.conversions.append("current negated (source is positive on discharge)")
+            return -current
+        meta.source_current_sign = f"signed, positive = charge ('{header}')"
+        return current
+    code, mapping = _state_codes(states, layout.sign)
+    loaded = np.abs(current) > 0
+    chg = loaded & (code == 1.0)
+    dch = loaded & (code == -1.0)
+    n_c, n_d = int(chg.sum()), int(dch.sum())
+    agree = int((current[chg] > 0).sum() + (current[dch] < 0).sum())
+    inverted = int((current[chg] < 0).sum() + (current[dch] > 0).sum())
+    has_negative = bool((current < 0).any())
+    meta.extra["state_mapping"] = mapping
+    if (n_c + n_d) and has_negative and agree >= 0.99 * (n_c + n_d):
+        meta.source_current_sign = (f"signed, positive = charge, consistent with state column "
+                                    f"'{state_header}' ({agree}/{n_c + n_d} loaded rows)")
+        return current
+    if (n_c + n_d) and has_negative and inverted >= 0.99 * (n_c + n_d):
+        meta.source_current_sign = f"signed, positive = discharge (state column '{state_header}' decides)"
+        meta.conversions.append(f"current negated: '{state_header}' shows the source is positive on discharge")
+        return -current
+    sign = np.where(np.isnan(code), np.sign(current), code)
+    out = np.abs(current) * np.where(sign == 0, 1.0, sign)
+    # rest rows keep their measured (near-zero) value with its own sign
+    rest = code == 0.0
+    out[rest] = current[rest]
+    other = np.isnan(code) & loaded
+    if other.any():
+        labels = sorted({k for k, v in mapping.items() if v == "other" and k})
+        meta.warn(f"{int(other.sum())} rows with current in state(s) {labels} that are neither charge "
+                  f"nor discharge: their sign was kept as exported")
+    if has_negative:
+        meta.warn(f"current sign disagreed with state column '{state_header}' on "
+                  f"{(n_c + n_d) - agree} loaded rows; the state column decided")
+    meta.source_current_sign = f"magnitude + state column '{state_header}' (state decides the sign)"
+    meta.conversions.append(f"current sign taken from state column '{state_header}'")
+    return out
+
+
+def _step_type_from_states(code: np.ndarray) -> pd.Categorical:
+    labels = np.where(code == 1.0, "CHG", np.where(code == -1.0, "DCH", np.where(code == 0.0, "REST", "OTHER")))
+    return pd.Categorical(labels)
+
+
+def build_record(cols: dict[str, SourceColumn], layout: Layout, meta: RecordMetadata, *,
+                 tz: str = "UTC", first_line: int = 1, line_numbers: np.ndarray | None = None,
+                 date_hint: _dt.date | None = None) -> pd.DataFrame:
+    """Convert mapped source columns to the canonical DataFrame.
+
+    Parameters
+    ----------
+    cols
+        Canonical target -> :class:`SourceColumn`.
+    layout
+        Layout that produced the mapping (sign rule, datetime formats).
+    meta
+        Metadata to complete (units, conversions, warnings).
+    tz
+        IANA zone of naive wall-clock timestamps.
+    first_line, line_numbers
+        1-based file line of the first data row, or of every row, for
+        messages.
+    date_hint
+        Date of the test from the preamble, for time-only timestamps.
+    """
+    path = meta.source_path
+    line_of = _line_mapper(first_line, line_numbers)
+    n = len(next(iter(cols.values())).values) if cols else 0
+    out: dict[str, object] = {}
+
+    missing = [t for t in ("voltage_volt", "current_ampere") if t not in cols]
+    if "test_time_second" not in cols and "_datetime" not in cols and "unix_time_second" not in cols:
+        missing.insert(0, "test_time_second")
+    if missing:
+        wanted = []
+        for t in missing:
+            try:
+                wanted.append(f"{t} (header like {layout.column(t).patterns[0]!r})")
+            except KeyError:
+                wanted.append(t)
+        raise ParseError(path, f"missing required column(s) for layout '{layout.name}': " + ", ".join(wanted))
+
+    # numbers with units ------------------------------------------------------
+    for target, sc in cols.items():
+        if target.startswith("_") or sc.spec.kind not in _NUMERIC_KINDS:
+            continue
+        v = np.asarray(sc.values, dtype="float64")
+        q = sc.spec.quantity
+        if q == "temperature":
+            unit = sc.unit or sc.spec.unit or "degC"
+            conv = _units.to_celsius(v, unit)
+            if conv is None:
+                meta.warn(f"unknown temperature unit {unit!r} in column '{sc.header}': taken as degC")
+                conv = v
+            v = conv
+            meta.units[target] = unit
+        elif q is not None:
+            unit = sc.unit or sc.spec.unit
+            if unit is None:
+                unit = _units.CANONICAL_UNIT[q]
+                meta.conversions.append(f"'{sc.header}': no unit in header, {unit} assumed")
+            elif sc.unit is None:
+                meta.conversions.append(f"'{sc.header}': no unit in header, {unit} assumed for this layout")
+            f = _units.factor(q, unit)
+            if f is None:
+                raise ParseError(path, f"unknown {q} unit {unit!r} (expected one of "
+                                 f"{sorted(_units.FACTORS[q])[:8]}...)", column=sc.header)
+            if f != 1.0:
+                v = v * f
+                meta.conversions.append(f"'{sc.header}' {unit} -> {_units.CANONICAL_UNIT[q]}")
+            meta.units[target] = unit
+        out[target] = v
+        meta.column_map[target] = sc.header
+
+    # durations ------------------------------------------------------------------
+    for target, sc in cols.items():
+        if sc.spec.kind == "duration":
+            out[target] = parse_duration(sc.values)
+            meta.column_map[target] = sc.header
+            meta.units[target] = "duration string"
+            meta.conversions.append(f"'{sc.header}' duration strings -> s")
+        elif sc.spec.kind == "epoch" and target != "_datetime":
+            out[target] = np.asarray(sc.values, dtype="float64")
+            meta.column_map[target] = sc.header
+
+    # timestamps -----------------------------------------------------------------
+    unix = None
+    if "unix_time_second" in out:
+        unix = np.asarray(out["unix_time_second"], dtype="float64")
+    if "_datetime" in cols:
+        sc = cols["_datetime"]
+        meta.column_map["unix_time_second"] = sc.header
+        if sc.spec.kind == "epoch":
+            unix = np.asarray(sc.values, dtype="float64")
+        elif sc.spec.kind == "excel":
+            days = np.asarray(sc.values, dtype="float64")
+            naive = pd.DatetimeIndex(pd.Timestamp("1899-12-30") + pd.to_timedelta(days, unit="D"))
+            unix = to_unix(naive.round("ms"), tz)
+            meta.conversions.append(f"'{sc.header}' Excel serial days, wall clock in {tz} -> Unix s")
+            meta.timezone = tz
+        else:
+            unix = _datetime_to_unix(sc, layout, meta, tz, out.get("test_time_second"), date_hint, line_of)
+    if unix is not None:
+        out["unix_time_second"] = unix
+    scale = meta.extra.pop("time_scale", None)
+    if scale and "step_time_second" in out and meta.units.get("step_time_second") in ("duration string", None):
+        out["step_time_second"] = out["step_time_second"] * scale
+        meta.conversions.append(f"'{meta.column_map.get('step_time_second')}' scaled like the test time")
+    if "test_time_second" not in out:
+        if unix is None:
+            raise ParseError(path, "no test time and no timestamp column")
+        out["test_time_second"] = unix - unix[np.isfinite(unix)][0] if np.isfinite(unix).any() else unix
+        meta.conversions.append("test_time_second derived from timestamps")
+    if unix is not None and np.isfinite(unix).any() and meta.start_time_utc is None:
+        t0 = unix[np.isfinite(unix)][0] - (out["test_time_second"][0] if np.isfinite(out["test_time_second"][0]) else 0)
+        meta.start_time_utc = _dt.datetime.fromtimestamp(float(t0), tz=_dt.timezone.utc)
+
+    # current sign ---------------------------------------------------------------
+    states = None
+    state_header = None
+    if "_state" in cols:
+        states = cols["_state"].values
+        state_header = cols["_state"].header
+    cur_sc = cols["current_ampere"]
+    out["current_ampere"] = apply_sign(np.asarray(out["current_ampere"], dtype="float64"), states, layout,
+                                       meta, cur_sc.header, state_header)
+    if states is not None and "step_type" not in cols and layout.sign is not None:
+        code, _ = _state_codes(states, layout.sign)
+        out["step_type"] = _step_type_from_states(code)
+    for target, sc in cols.items():
+        if sc.spec.kind == "str" and not target.startswith("_"):
+            out[target] = pd.Categorical(pd.Series(sc.values, dtype="string").str.strip())
+            meta.column_map[target] = sc.header
+
+    df = pd.DataFrame({k: v for k, v in out.items() if not k.startswith("_")})
+    for c in ("step_id", "cycle_count", "record_index"):
+        if c in df.columns:
+            v = df[c].to_numpy(dtype="float64")
+            if np.isnan(v).any():
+                v = pd.Series(v).ffill().bfill().fillna(0).to_numpy()
+            df[c] = v.astype("int64")
+    df = add_step_count(df)
+    check_values(df, meta, line_of)
+    return canonical_order(df)
+
+
+def _datetime_to_unix(sc: SourceColumn, layout: Layout, meta: RecordMetadata, tz: str,
+                      test_time: np.ndarray | None, date_hint: _dt.date | None,
+                      line_of: Callable[[int], int]) -> np.ndarray:
+    """Unix seconds from a wall-clock column.
+
+    Where a test-time column exists, only the first and last timestamps are
+    parsed and the rest derived from the test time (wall-clock columns are
+    often logged at coarser resolution); the full column is parsed only when
+    the two disagree.
+    """
+    path = meta.source_path
+    vals = sc.values
+    formats = layout.datetime_formats or ("%Y-%m-%d %H:%M:%S", "%Y-%m-%dT%H:%M:%S")
+    meta.timezone = tz
+    s = pd.Series(vals, dtype="string").str.strip().str.strip("\t\"'")
+    valid = s.notna() & (s != "")
+    if not valid.any():
+        return np.full(len(s), np.nan)
+    time_only = bool(re.fullmatch(r"\d{1,2}:\d{2}:\d{2}(?:\.\d+)?(?:\s*[AP]M)?", str(s[valid].iloc[0]), re.I))
+    if time_only:
+        if date_hint is None:
+            meta.warn(f"column '{sc.header}' holds times without a date and the preamble has no test date: "
+                      "no Unix time")
+            return np.full(len(s), np.nan)
+        s = date_hint.strftime("%m/%d/%Y ") + s
+        formats = ("%m/%d/%Y %H:%M:%S", "%m/%d/%Y %H:%M:%S.%f", "%m/%d/%Y %I:%M:%S %p")
+        meta.conversions.append(f"'{sc.header}' holds times only: date {date_hint.isoformat()} taken from the preamble")
+    if test_time is not None and np.isfinite(test_time).any():
+        idx = np.flatnonzero(valid.to_numpy())
+        i0, i1 = int(idx[0]), int(idx[-1])
+        ends, fmt = parse_datetime(np.array([s.iloc[i0], s.iloc[i1]], dtype=object), formats,
+                                   path=path, column=sc.header)
+        if ends.isna().any():
+            raise ParseError(path, f"cannot parse timestamp {s.iloc[i0]!r} with format {fmt!r}",
+                             line=line_of(i0), column=sc.header)
+        u = to_unix(ends, tz)
+        t0 = u[0] - test_time[i0]
+        drift = (u[1] - u[0]) - (test_time[i1] - test_time[i0])
+        span = abs(test_time[i1] - test_time[i0])
+        if time_only and drift < -43200:  # midnight roll-over of a time-only column
+            drift += 86400 * np.ceil(-drift / 86400)
+        if np.isfinite(drift) and abs(drift) <= 2.0 + 1e-4 * span:
+            meta.conversions.append(f"unix_time_second = first '{sc.header}' ({fmt}, {tz}) + test time")
+            return t0 + test_time
+        wall = u[1] - u[0]
+        for scale, unit in ((60.0, "minutes"), (3600.0, "hours"), (1e-3, "milliseconds")):
+            if span > 0 and abs(wall - scale * span) <= 2.0 + 0.01 * wall:
+                # the "seconds" column holds another unit: the wall clock says which
+                test_time *= scale
+                meta.extra["time_scale"] = scale
+                hdr = meta.column_map.get("test_time_second", "test time")
+                meta.warn(f"column '{hdr}' holds {unit}, not seconds (wall clock '{sc.header}' spans "
+                          f"{wall:.0f} s over {span:g} units); converted")
+                meta.conversions.append(f"'{hdr}' {unit} -> s (unit inferred from the wall clock)")
+                meta.conversions.append(f"unix_time_second = first '{sc.header}' ({fmt}, {tz}) + test time")
+                return u[0] - test_time[i0] + test_time
+        meta.warn(f"wall clock '{sc.header}' and test time disagree by {drift:.1f} s over the test: "
+                  "unix_time_second taken from every timestamp")
+    naive, fmt = parse_datetime(s.to_numpy(dtype=object), formats, path=path, column=sc.header)
+    if time_only:
+        # a time-only column rolls over at midnight: add a day at every backwards jump
+        ns = naive.as_unit("ns").asi8.astype("float64")
+        jumps = np.r_[0, np.diff(ns)] < -12 * 3600e9
+        naive = pd.DatetimeIndex(naive + pd.to_timedelta(np.cumsum(jumps), unit="D"))
+    bad = naive.isna() & valid.to_numpy()
+    if bad.any():
+        k = int(np.flatnonzero(bad)[0])
+        meta.warn(f"{int(bad.sum())} timestamps in '{sc.header}' could not be parsed with {fmt!r} "
+                  f"(first at line {line_of(k)}: {s.iloc[k]!r})")
+    meta.conversions.append(f"'{sc.header}' parsed with {fmt!r} as wall clock in {tz} -> Unix s")
+    return to_unix(naive, tz)
+
+
+def check_values(df: pd.DataFrame, meta: RecordMetadata, line_of: Callable[[int], int]) -> None:
+    """Unit contradictions, absurd values and time order: fix what is certain,
+    warn with line numbers, never reorder rows."""
+    if df.empty:
+        return
+    v = df["voltage_volt"].to_numpy()
+    finite = np.isfinite(v)
+    if finite.any():
+        med = float(np.median(np.abs(v[finite])))
+        if med > 100.0 and meta.units.get("voltage_volt", "V") in ("V", "Volts", "Volt", None):
+            df["voltage_volt"] = v / 1000.0
+            v = df["voltage_volt"].to_numpy()
+            hdr = meta.column_map.get("voltage_volt", "voltage")
+            meta.conversions.append(f"'{hdr}' values are in mV although the header says V: divided by 1000")
+            meta.warn(f"column '{hdr}' is labelled volts but holds millivolts (median {med:.0f}); converted")
+    for col, limit, unit in (("voltage_volt", 1000.0, "V"), ("current_ampere", 1e5, "A")):
+        x = df[col].to_numpy()
+        bad = ~np.isfinite(x) | (np.abs(x) > limit)
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            nan_count = int((~np.isfinite(x)).sum())
+            absurd = int(bad.sum()) - nan_count
+            what = []
+            if nan_count:
+                what.append(f"{nan_count} missing/NaN")
+            if absurd:
+                what.append(f"{absurd} beyond +-{limit:g} {unit}")
+            meta.warn(f"column '{meta.column_map.get(col, col)}': {' and '.join(what)} values "
+                      f"(first at line {line_of(k)}: {x[k]!r}); set to NaN")
+            x = x.copy()
+            x[bad] = np.nan
+            df[col] = x
+    t = df["test_time_second"].to_numpy()
+    if len(t) > 1:
+        dt = np.diff(t)
+        back = np.flatnonzero(dt < 0)
+        same = np.flatnonzero(dt == 0)
+        if back.size:
+            meta.warn(f"test time goes backwards {back.size} times (first at line {line_of(int(back[0]) + 1)}: "
+                      f"{t[back[0]]:g} s -> {t[back[0] + 1]:g} s); rows kept in file order")
+        if same.size:
+            meta.warn(f"test time repeats on {same.size} rows (first at line {line_of(int(same[0]) + 1)}); "
+                      "rows kept in file order")

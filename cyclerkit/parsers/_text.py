@@ -1,0 +1,396 @@
+"""Delimited-text engine: decode the head, find the header line and
+separator for a :class:`~cyclerkit.parsers._layout.Layout`, then read the body
+with pyarrow's multithreaded CSV reader (only the mapped columns are
+converted)."""
+from __future__ import annotations
+
+import datetime as _dt
+import io
+import re
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.csv as pacsv
+
+from ..errors import ParseError
+from ..schema import RecordMetadata
+from ._layout import Layout
+from ._record import SourceColumn, build_record, parse_datetime
+
+HEAD_BYTES = 256 * 1024
+MAX_HEADER_LINE = 400
+NULLS = ["", "N/A", "NA", "nan", "NaN", "NAN", "null", "NULL", "-", "--", "#N/A", "inf", "-inf"]
+
+
+@dataclass
+class Head:
+    """The first bytes of a file, decoded."""
+
+    path: str
+    raw: bytes
+    text: str
+    encoding: str
+    lines: list[str]
+    offsets: list[int]  # byte offset of the start of each line in *raw*
+    complete: bool  # the head is the whole file
+
+
+def read_head(path: str | Path, nbytes: int = HEAD_BYTES) -> Head:
+    """Read and decode the start of *path* (UTF-8 with or without BOM, else
+    cp1252, else latin-1; control bytes in preambles are tolerated)."""
+    p = Path(path)
+    with open(p, "rb") as fh:
+        raw = fh.read(nbytes + 1)
+    complete = len(raw) <= nbytes
+    raw = raw[:nbytes]
+    if not complete:
+        # cut at the last newline so the last line is whole
+        cut = raw.rfind(b"\n")
+        if cut > 0:
+            raw = raw[: cut + 1]
+    encoding = "utf-8"
+    bom = raw.startswith(b"\xef\xbb\xbf")
+    body = raw[3:] if bom else raw
+    try:
+        text = body.decode("utf-8")
+        encoding = "utf-8-sig" if bom else "utf-8"
+    except UnicodeDecodeError:
+        try:
+            text = body.decode("cp1252")
+            encoding = "cp1252"
+        except UnicodeDecodeError:
+            text = body.decode("latin-1")
+            encoding = "latin-1"
+    offsets = [0]
+    pos = raw.find(b"\n")
+    while pos >= 0:
+        offsets.append(pos + 1)
+        pos = raw.find(b"\n", pos + 1)
+    lines = text.split("\n")
+    if lines and lines[-1] == "":
+        lines.pop()
+    lines = [ln.rstrip("\r") for ln in lines]
+    if bom:
+        offsets = [0] + [o for o in offsets[1:]]
+    return Head(str(p), raw, text, encoding, lines, offsets, complete)
+
+
+def looks_binary(head: Head) -> bool:
+    """True for content that is not text (NUL bytes or many control bytes)."""
+    sample = head.raw[:8192]
+    if not sample:
+        return False
+    if b"\x00" in sample:
+        return True
+    ctrl = sum(1 for b in sample if b < 9 or 13 < b < 32)
+    return ctrl > 0.05 * len(sample)
+
+
+def split_fields(line: str, delimiter: str, prefix: str = "") -> list[str]:
+    """Split a header line; strip BOM, quotes, whitespace and a layout prefix."""
+    if prefix and line.startswith(prefix):
+        line = line[len(prefix):]
+    line = line.lstrip("\ufeff")
+    fields = line.split(delimiter)
+    return [f.strip().strip('"').strip("'").strip() for f in fields]
+
+
+@dataclass
+class HeaderMatch:
+    layout: Layout
+    line_index: int  # 0-based line of the header in the head
+    delimiter: str
+    headers: list[str]
+    score: float
+
+
+def find_header(head: Head, layout: Layout) -> HeaderMatch | None:
+    """Best header line for *layout* among the first lines of the head."""
+    best: HeaderMatch | None = None
+    for i, line in enumerate(head.lines[:MAX_HEADER_LINE]):
+        if not line.strip():
+            continue
+        for d in layout.delimiters:
+            if d not in line:
+                continue
+            headers = split_fields(line, d, layout.header_prefix)
+            if len(headers) < 3:
+                continue
+            s = layout.score(headers)
+            if s >= layout.min_score and (best is None or s > best.score + 1e-9):
+                best = HeaderMatch(layout, i, d, headers, s)
+        if best is not None and best.score >= 0.999:
+            break
+    return best
+
+
+def _unique_names(headers: list[str]) -> list[str]:
+    seen: dict[str, int] = {}
+    out = []
+    for h in headers:
+        name = h or "_blank"
+        if name in seen:
+            seen[name] += 1
+            name = f"{name}__{seen[name]}"
+        else:
+            seen[name] = 0
+        out.append(name)
+    return out
+
+
+def preamble_meta(head: Head, layout: Layout, header_line: int) -> dict[str, str]:
+    """Metadata values found by the layout's ``meta`` regexes in the lines
+    before the header (and in the header line's own preamble for one-line
+    preambles)."""
+    text = "\n".join(head.lines[: header_line + 1])
+    found: dict[str, str] = {}
+    for key, patterns in layout.meta.items():
+        for p in patterns:
+            m = re.search(p, text, flags=re.IGNORECASE | re.MULTILINE)
+            if m and m.group("v").strip():
+                found[key] = m.group("v").strip()
+                break
+    return found
+
+
+def _parse_start(value: str, formats: tuple[str, ...]) -> _dt.datetime | None:
+    for fmt in formats:
+        try:
+            return _dt.datetime.strptime(value.strip(), fmt)
+        except ValueError:
+            continue
+    return None
+
+
+#: Formats tried for preamble dates ("Date of Test", "Started", ...).
+PREAMBLE_DATE_FORMATS = (
+    "%m/%d/%Y %H:%M:%S", "%m/%d/%Y %I:%M:%S %p", "%m/%d/%Y", "%d %B %Y, %I:%M:%S %p", "%d %B %Y",
+    "%d.%m.%Y %H:%M:%S", "%Y-%m-%d %H:%M:%S", "%d-%b-%y %I:%M:%S %p", "%d-%b-%y", "%m/%d/%Y %H:%M:%S.%f",
+    "%Y/%m/%d %H:%M:%S",
+)
+
+
+def read_delimited(path: str | Path, layout: Layout, *, tz: str = "UTC", head: Head | None = None,
+                   header: HeaderMatch | None = None) -> tuple[pd.DataFrame, RecordMetadata]:
+    """Read a delimited-text export described by *layout*.
+
+    Returns the canonical DataFrame and its metadata; raises
+    :class:`~cyclerkit.errors.ParseError` naming the file and line.
+    """
+    path = str(path)
+    head = head or read_head(path)
+    if not head.raw.strip():
+        raise ParseError(path, "file is empty")
+    header = header or find_header(head, layout)
+    if header is None:
+        wanted = ", ".join(c.patterns[0] for c in layout.required) or ", ".join(
+            c.patterns[0] for c in layout.columns[:4])
+        raise ParseError(path, f"no header line for format '{layout.name}' in the first "
+                         f"{min(len(head.lines), MAX_HEADER_LINE)} lines (expected columns like {wanted})")
+    meta = RecordMetadata(source_path=path, format=layout.name)
+    meta.extra["encoding"] = head.encoding
+    meta.extra["header_line"] = header.line_index + 1
+    pre = preamble_meta(head, layout, header.line_index)
+    date_hint = None
+    for key, value in pre.items():
+        if key in ("channel", "cell_id", "software_version"):
+            setattr(meta, key, value)
+        elif key == "start_time":
+            start = _parse_start(value, layout.datetime_formats + PREAMBLE_DATE_FORMATS)
+            if start is not None:
+                date_hint = start.date()
+                meta.extra["start_time_local"] = start.isoformat()
+        else:
+            meta.extra[key] = value
+
+    mapping = layout.match_header(header.headers)
+    names = _unique_names(header.headers)
+
+    data_start = header.line_index + 1
+    first_line = data_start + 1  # 1-based
+    with open(path, "rb") as fh:
+        if data_start < len(head.offsets):
+            fh.seek(head.offsets[data_start])
+            body = fh.read()
+        else:
+            body = b""
+    # The first data line decides the real field count (trailing delimiters).
+    first_nonempty = next((ln for ln in body.split(b"\n", 50)[:50] if ln.strip()), b"")
+    if layout.strip_line_quotes or layout.line_filter:
+        body, line_numbers = _prefilter(body, layout, first_line)
+        first_nonempty = next((ln for ln in body.split(b"\n", 5)[:5] if ln.strip()), b"")
+    else:
+        line_numbers = None
+    nfields = first_nonempty.rstrip(b"\r").count(header.delimiter.encode()) + 1 if first_nonempty else len(names)
+    if nfields > len(names):
+        names = names + [f"_extra{k}" for k in range(nfields - len(names))]
+
+    table, dropped = _read_body(body, names, mapping, layout, header.delimiter, path, first_line,
+                                head.encoding, line_numbers, header.headers)
+    for msg in dropped:
+        meta.warn(msg)
+    if table.num_rows == 0:
+        raise ParseError(path, f"no data rows after the header on line {header.line_index + 1}")
+    cols: dict[str, SourceColumn] = {}
+    for target, (idx, unit, spec) in mapping.items():
+        name = names[idx]
+        arr = table.column(name)
+        if spec.kind in ("float", "int", "epoch", "excel"):
+            values = arr.to_numpy(zero_copy_only=False)
+            if values.dtype == object:
+                values = pd.to_numeric(pd.Series(values), errors="coerce").to_numpy("float64")
+        else:
+            values = arr.to_numpy(zero_copy_only=False)
+        cols[target] = SourceColumn(values, header.headers[idx], unit, spec)
+    if layout.fixup is not None:
+        layout.fixup(cols, meta)
+    if line_numbers is not None and len(line_numbers) != table.num_rows:
+        line_numbers = None
+    df = build_record(cols, layout, meta, tz=tz, first_line=first_line, line_numbers=line_numbers,
+                      date_hint=date_hint)
+    if dropped and any("truncated" in d for d in dropped):
+        meta.extra["truncated"] = True
+    return df, meta
+
+
+def _prefilter(body: bytes, layout: Layout, first_line: int) -> tuple[bytes, np.ndarray]:
+    """Slow path for hierarchical / fully-quoted exports: keep matching lines."""
+    lines = body.split(b"\n")
+    keep = []
+    numbers = []
+    pat = re.compile(layout.line_filter.encode()) if layout.line_filter else None
+    for k, ln in enumerate(lines):
+        ln = ln.rstrip(b"\r")
+        if not ln.strip():
+            continue
+        if layout.strip_line_quotes and ln.startswith(b'"') and ln.endswith(b'"'):
+            ln = ln[1:-1]
+        if pat is not None:
+            if not pat.match(ln):
+                continue
+            ln = pat.sub(b"", ln, count=1)
+        keep.append(ln)
+        numbers.append(first_line + k)
+    return b"\n".join(keep) + b"\n", np.asarray(numbers, dtype=np.int64)
+
+
+def _read_body(body: bytes, names: list[str], mapping: dict, layout: Layout, delimiter: str, path: str,
+               first_line: int, encoding: str, line_numbers, headers: list[str]) -> tuple[pa.Table, list[str]]:
+    """pyarrow read of the mapped columns; bad rows are reported, not fatal
+    when they are a truncated last line or a repeated header block."""
+    include = [names[i] for i, _, _ in mapping.values()]
+    types = {}
+    for target, (idx, _, spec) in mapping.items():
+        kind = spec.kind
+        types[names[idx]] = pa.float64() if kind in ("float", "int", "epoch", "excel") else pa.string()
+    invalid: list[tuple[int | None, str]] = []
+
+    def on_invalid(row):
+        invalid.append((row.number, row.text))
+        return "skip"
+
+    decimal = _sniff_decimal(body[:200_000], delimiter)
+    read_opts = pacsv.ReadOptions(column_names=names, encoding="utf8" if encoding.startswith("utf") else "latin1",
+                                  block_size=1 << 24)
+    parse_opts = pacsv.ParseOptions(delimiter=delimiter, quote_char='"', invalid_row_handler=on_invalid,
+                                    ignore_empty_lines=True, newlines_in_values=False)
+
+    def convert(col_types):
+        return pacsv.ConvertOptions(include_columns=include, column_types=col_types, null_values=NULLS,
+                                    strings_can_be_null=True, decimal_point=decimal, quoted_strings_can_be_null=True)
+
+    dropped: list[str] = []
+    try:
+        table = pacsv.read_csv(io.BytesIO(body) if len(body) < (1 << 20) else pa.py_buffer(body),
+                               read_options=read_opts, parse_options=parse_opts, convert_options=convert(types))
+    except pa.ArrowInvalid:
+        # slow path: everything as text, then find the offending cells
+        table, dropped = _read_body_as_text(body, names, include, types, read_opts, parse_opts, convert, path,
+                                            first_line, line_numbers, headers, decimal)
+    for number, text in invalid[:20]:
+        if number:
+            lineno = first_line + number - 1
+        else:
+            pos = body.find(text.encode("utf-8", "replace")[:200])
+            lineno = first_line + body.count(b"\n", 0, pos) if pos >= 0 else None
+        if line_numbers is not None and lineno is not None and 0 <= lineno - first_line < len(line_numbers):
+            lineno = int(line_numbers[lineno - first_line])
+        where = f"line {lineno}" if lineno else "a line"
+        last = body.rstrip().rsplit(b"\n", 1)[-1].decode("latin-1", "replace")
+        if text.strip() and last.strip().endswith(text.strip()[-20:]):
+            dropped.append(f"{where}: last row is cut off ({len(text.split(delimiter))} of {len(names)} fields); "
+                           f"dropped (file truncated?)")
+        else:
+            dropped.append(f"{where}: row has {len(text.split(delimiter))} fields, expected {len(names)}; dropped")
+    return table, dropped
+
+
+def _sniff_decimal(sample: bytes, delimiter: str) -> str:
+    if delimiter == ",":
+        return "."
+    commas = len(re.findall(rb"\d,\d", sample))
+    dots = len(re.findall(rb"\d\.\d", sample))
+    return "," if commas > 2 * dots and commas > 5 else "."
+
+
+def _read_body_as_text(body, names, include, types, read_opts, parse_opts, convert, path, first_line,
+                       line_numbers, headers, decimal) -> tuple[pa.Table, list[str]]:
+    text_types = {k: pa.string() for k in types}
+    table = pacsv.read_csv(io.BytesIO(body), read_options=read_opts, parse_options=parse_opts,
+                           convert_options=convert(text_types))
+    n = table.num_rows
+    bad_rows = np.zeros(n, dtype=bool)
+    header_rows = np.zeros(n, dtype=bool)
+    first_bad: tuple[int, str, str] | None = None
+    numeric = [k for k, t in types.items() if t == pa.float64()]
+    hdr_set = set(h.lower() for h in headers)
+    series = {}
+    for k in numeric:
+        s = pd.Series(table.column(k).to_numpy(zero_copy_only=False), dtype="string").str.strip()
+        if decimal == ",":
+            s = s.str.replace(",", ".", regex=False)
+        num = pd.to_numeric(s, errors="coerce")
+        bad = (num.isna() & s.notna() & ~s.isin(NULLS)).to_numpy()
+        is_hdr = bad & s.str.lower().isin(hdr_set).fillna(False).to_numpy()
+        header_rows |= is_hdr
+        bad_rows |= bad & ~is_hdr
+        if (bad & ~is_hdr).any() and first_bad is None:
+            r = int(np.flatnonzero(bad & ~is_hdr)[0])
+            first_bad = (r, k, str(s.iloc[r]))
+        series[k] = num.to_numpy("float64", na_value=np.nan)
+    line_of = (lambda r: int(line_numbers[r])) if line_numbers is not None else _exact_line_mapper(body, first_line)
+    dropped = []
+    if header_rows.any():
+        r = int(np.flatnonzero(header_rows)[0])
+        dropped.append(f"line {line_of(r)}: repeated header block ({int(header_rows.sum())} header row(s) inside "
+                       "the data); skipped")
+    if bad_rows.any():
+        r, col, val = first_bad
+        only_last = bad_rows.sum() == 1 and bad_rows[-1]
+        if only_last:
+            dropped.append(f"line {line_of(r)}: last row is cut off (value {val!r} in column '{col}'); "
+                           "dropped (file truncated?)")
+        else:
+            raise ParseError(path, f"non-numeric value {val!r} where a number was expected "
+                             f"({int(bad_rows.sum())} such rows)", line=line_of(r), column=col.split("__")[0])
+    keep = ~(bad_rows | header_rows)
+    arrays = {}
+    for k in include:
+        if k in series:
+            arrays[k] = pa.array(series[k][keep])
+        else:
+            arrays[k] = pa.array(table.column(k).to_numpy(zero_copy_only=False)[keep])
+    return pa.table(arrays), dropped
+
+
+def _exact_line_mapper(body: bytes, first_line: int):
+    """Map a data-row index to its file line, skipping blank lines (error path only)."""
+    lines = body.split(b"\n")
+    nonblank = np.flatnonzero([bool(ln.strip()) for ln in lines])
+    return lambda r: int(first_line + nonblank[r]) if r < len(nonblank) else first_line + r
+
+
+__all__ = ["Head", "read_head", "find_header", "read_delimited", "looks_binary", "parse_datetime"]

@@ -1,0 +1,4 @@
+"""basytec exports (layouts being written)."""
+from __future__ import annotations
+
+LAYOUTS = ()

@@ -1,0 +1,40 @@
+"""Battery Data Format (BDF) files: ``.bdf.csv`` with preferred labels
+(``Test Time / s``) or machine names (``test_time_second``), and BDF Parquet
+(read by :mod:`cyclerkit.parsers.parquet`).  Writing: see
+:mod:`cyclerkit.parsers.writers`."""
+from __future__ import annotations
+
+from ..schema import COLUMNS, PREFERRED_LABELS
+from ._layout import Column, Layout
+
+_QUANTITY = {"second": "time", "volt": "voltage", "ampere": "current", "ah": "capacity", "wh": "energy",
+             "watt": "power", "ohm": "resistance", "celsius": "temperature"}
+
+
+def _columns() -> tuple[Column, ...]:
+    import re
+    cols = []
+    for name, dtype in COLUMNS.items():
+        label = PREFERRED_LABELS.get(name, name)
+        q = next((v for k, v in _QUANTITY.items() if name.endswith("_" + k)), None)
+        kind = "int" if dtype == "int64" else "str" if dtype == "category" else "float"
+        cols.append(Column(name, (re.escape(name), re.escape(label)), q,
+                           unit={"time": "s", "voltage": "V", "current": "A", "capacity": "Ah", "energy": "Wh",
+                                 "power": "W", "resistance": "ohm", "temperature": "degC"}.get(q) if q else None,
+                           kind=kind, required=name in ("test_time_second", "voltage_volt", "current_ampere")))
+    return tuple(cols)
+
+
+BDF_CSV = Layout(
+    name="bdf_csv", vendor="Battery Data Format",
+    description="BDF CSV (preferred labels 'Test Time / s' or machine names 'test_time_second')",
+    columns=_columns(), delimiters=(",", "\t", ";"), min_score=0.05, priority=5,
+)
+
+LAYOUTS = (BDF_CSV,)
+
+
+def read_bdf_csv(path, *, tz: str = "UTC"):
+    """Read a BDF CSV file; returns ``(DataFrame, RecordMetadata)``."""
+    from . import read
+    return read(path, format="bdf_csv", tz=tz)

@@ -1,0 +1,4 @@
+"""biologic exports (layouts being written)."""
+from __future__ import annotations
+
+LAYOUTS = ()

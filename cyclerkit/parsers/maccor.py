@@ -1,0 +1,106 @@
+"""Maccor exports: MIMS text (``.###``, ``.txt``) in every layout seen in the
+field, and the MacTest "Export to CSV" file.
+
+Text layouts covered by one declarative description (``maccor_txt``):
+
+1. one-line preamble ``Today's Date ... Date of Test: ... Filename: ...
+   Procedure: ... Comment/Barcode: ...``, ``Test (Sec)`` / ``Step (Sec)``;
+2. the same in minutes, ``Test (Min)``;
+3. ``TestTime`` / ``StepTime`` as duration strings ``  0d 00:00:05.05``
+   (unpadded, with float noise, days rolling over);
+4. a 12-line ``Name: / Channel: / Tester / Procedure / Started`` preamble,
+   ``Rec, Cycle P, Cycle C, Step, TestTime, ... Current [A], Voltage [V],
+   Md, ES, DPT Time``, a blank line after the header, latin-1 with stray
+   control bytes, a trailing tab on every row;
+5. milli-unit headers ``mAmp-hr, mWatt-hr, mAmps`` and a ``Volts`` column
+   that holds millivolts (detected from the values and converted, with a
+   warning), decimal commas.
+
+Maccor writes current either signed or as a magnitude; the ``State`` /
+``Md`` column (``C`` charge, ``D`` discharge, ``R`` rest, ``O``, ``P``,
+``FRA`` ...) decides.  ``Amp-hr`` / ``Watt-hr`` reset every step and are
+unsigned: they map to BDF's ``step_cumulative_*``.  ``DPt Time`` may be
+time-only; the date then comes from ``Date of Test``.
+"""
+from __future__ import annotations
+
+from ._layout import Column, Layout, StateSign, with_unit
+
+_TIME_UNIT = r"(?P<unit>sec|min|hr|s|h)"
+
+MACCOR_STATES = StateSign(charge=("C",), discharge=("D",), rest=("R", "O", "S"))
+
+DATETIME_FORMATS = ("%m/%d/%Y %H:%M:%S", "%m/%d/%Y %I:%M:%S %p", "%m/%d/%Y %H:%M", "%d-%b-%y %I:%M:%S %p",
+                    "%d/%m/%Y %H:%M:%S", "%Y-%m-%d %H:%M:%S")
+
+_META = {
+    "start_time": (r"Date of Test:?[ \t,]*(?P<v>[^\t\n]+?)[ ]*(?:\t|$)", r"^Started[:\t ]+(?P<v>[^\t\n]+)"),
+    "channel": (r"Tester Channel:[ \t]*(?P<v>\S+)", r"^Channel:?[ \t]*(?P<v>\S+)"),
+    "cell_id": (r"Comment/Barcode:[ \t]*(?P<v>[^\t\n]+)", r"^Name:[ \t]*(?P<v>[^\t\n]+)",
+                r"Filename:[ \t]*(?P<v>[^\t\n]+?)(?:[ \t]+Procedure:|\t|$)"),
+    "procedure": (r"Procedure:?[ \t]*(?P<v>[^\t\n]+?)(?:\tComment|\t|$)",),
+    "software_version": (r"^Tester[:\t ]+(?P<v>[^\t\n]+)",),
+}
+
+MACCOR_TXT = Layout(
+    name="maccor_txt", vendor="Maccor MIMS",
+    description="Maccor MIMS text export (tab-separated; seconds, minutes or duration strings)",
+    columns=(
+        Column("test_time_second", (rf"Test ?\({_TIME_UNIT}\)", rf"Test ?Time ?\({_TIME_UNIT}\)"), "time",
+               required=True),
+        Column("test_time_second", (r"Test ?Time", r"Total ?Time"), kind="duration", required=True),
+        Column("current_ampere", (r"(?P<unit>m?Amps)", with_unit("Current")), "current", unit="A", required=True),
+        Column("voltage_volt", (r"(?P<unit>m?Volts)", with_unit("Voltage")), "voltage", unit="V", required=True),
+        Column("_state", (r"State", r"Md"), kind="str", required=True),
+        Column("record_index", (r"Rec#?",), kind="int"),
+        Column("cycle_count", (r"Cyc#", r"Cycle C", r"Cycle"), kind="int"),
+        Column("step_id", (r"Step",), kind="int"),
+        Column("step_time_second", (rf"Step ?\({_TIME_UNIT}\)",), "time"),
+        Column("step_time_second", (r"Step ?Time",), kind="duration"),
+        Column("step_cumulative_capacity_ah", (r"(?P<unit>m?Amp-hr)", with_unit(r"Cap\.")), "capacity", unit="Ah"),
+        Column("step_cumulative_energy_wh", (r"(?P<unit>m?Watt-hr)", with_unit(r"Ener\.")), "energy", unit="Wh"),
+        Column("_datetime", (r"DPt ?Time",), kind="datetime"),
+        Column("ac_internal_resistance_ohm", (r"ACImp/(?P<unit>Ohms)",), "resistance"),
+        Column("dc_internal_resistance_ohm", (r"DCIR/(?P<unit>Ohms)",), "resistance"),
+        Column("temperature_t1_celsius", (with_unit(r"Temp ?1"),), "temperature"),
+    ),
+    magic=(r"Today'{1,2}s Date", r"Date of Test", r"^Tester\s+Maccor", r"Maccor"),
+    delimiters=("\t",), sign=MACCOR_STATES, datetime_formats=DATETIME_FORMATS, meta=_META, min_score=0.3,
+    priority=2,
+)
+
+MACCOR_CSV = Layout(
+    name="maccor_csv", vendor="Maccor MacTest",
+    description="Maccor 'Export to CSV' file (Today's Date ,... / Date of Test:,...)",
+    columns=(
+        Column("test_time_second", (rf"Test Time \({_TIME_UNIT}\)",), "time", required=True),
+        Column("current_ampere", (with_unit("Current"),), "current", unit="A", required=True),
+        Column("voltage_volt", (with_unit("Voltage"),), "voltage", unit="V", required=True),
+        Column("_state", (r"State", r"Md"), kind="str"),
+        Column("record_index", (r"Rec#?",), kind="int"),
+        Column("cycle_count", (r"Cycle C", r"Cyc#"), kind="int"),
+        Column("step_id", (r"Step",), kind="int"),
+        Column("step_time_second", (rf"Step Time \({_TIME_UNIT}\)",), "time"),
+        Column("step_cumulative_capacity_ah", (with_unit("Capacity"),), "capacity", unit="Ah"),
+        Column("step_cumulative_energy_wh", (with_unit("Energy"),), "energy", unit="Wh"),
+        Column("_datetime", (r"DPT ?Time",), kind="datetime"),
+        Column("temperature_t1_celsius", (with_unit(r"Temp ?1"),), "temperature"),
+    ),
+    magic=(r"^Today's Date ?,", r"^Date of Test:,"),
+    delimiters=(",",), sign=MACCOR_STATES, datetime_formats=DATETIME_FORMATS, meta=_META, min_score=0.4,
+    priority=3,
+)
+
+LAYOUTS = (MACCOR_TXT, MACCOR_CSV)
+
+
+def read_maccor_txt(path, *, tz: str = "UTC"):
+    """Read a Maccor MIMS text export; returns ``(DataFrame, RecordMetadata)``."""
+    from . import read
+    return read(path, format="maccor_txt", tz=tz)
+
+
+def read_maccor_csv(path, *, tz: str = "UTC"):
+    """Read a Maccor 'Export to CSV' file; returns ``(DataFrame, RecordMetadata)``."""
+    from . import read
+    return read(path, format="maccor_csv", tz=tz)

@@ -1,0 +1,4 @@
+"""neware exports (layouts being written)."""
+from __future__ import annotations
+
+LAYOUTS = ()
