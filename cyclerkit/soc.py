@@ -1,0 +1,251 @@
+"""Capacity, coulombic efficiency and state of charge by coulomb counting.
+
+SOC by coulomb counting (METHOD.md section 2, paper eq. 7, written here with
+cyclerkit's sign, current > 0 = charge)::
+
+    SOC(t) = SOC(t_a) + (1 / C_N) * integral_{t_a}^{t} eta(I) * I dt,
+    eta(I) = eta for I > 0 (charge), 1 for I <= 0
+
+with C_N in Ah and t_a the *anchor*.  Anchoring rule (``anchor="auto"``):
+
+1. the end of the first CV-terminated charge (a ``cv_charge`` step; SOC = 1
+   there), else
+2. the end of the first CC/CV discharge step that ends at the record's lower
+   cut-off (its lowest voltage, within 20 mV; SOC = 0 there), else
+3. the start of the record if it begins at rest at (within 20 mV of) the
+   highest voltage of the record (SOC = 1), else
+4. :class:`~cyclerkit.errors.DataError`: the caller must give ``anchor`` as a
+   number (the SOC of the first row).
+
+Time gaps in the record (data not logged, e.g. the SOC-decrement discharges
+of the Panasonic 18650PF HPPC files) are bridged with the capacity counter of
+the record (see :func:`cyclerkit.segment.interval_charge_Ah`); eta is applied
+to the counted charge of a gap too when it is positive.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from .errors import DataError
+from .segment import interval_charge_Ah, segment_steps
+
+#: Voltage window (V) for "at the cut-off" / "at the top of charge".
+LIMIT_TOL_V = 0.02
+
+
+@dataclass
+class CapacityEstimate:
+    """Capacity of the cell and how it was obtained.
+
+    Attributes
+    ----------
+    capacity_Ah : float
+        Discharge capacity between the voltage limits (Ah).
+    method : str
+        ``"user"``, ``"full_discharge"`` (fully charged state to the lower
+        cut-off), ``"charge_span"`` (span of the counted charge over the
+        record: a lower bound when the record does not start fully charged or
+        end empty).
+    coulombic_efficiency : float
+        Charge out / charge in over full cycles, 1.0 where the record has none.
+    notes : list of str
+    full_discharges_Ah : list of float
+        Every full discharge found (Ah).
+    """
+
+    capacity_Ah: float
+    method: str
+    coulombic_efficiency: float = 1.0
+    notes: list[str] = field(default_factory=list)
+    full_discharges_Ah: list[float] = field(default_factory=list)
+
+
+def cumulative_charge_Ah(df: pd.DataFrame, *, coulombic_efficiency: float = 1.0) -> np.ndarray:
+    """Counted charge from the first row (Ah, + = charge), one value per row,
+    with eta applied to charging intervals and gaps bridged by the capacity
+    counter."""
+    dq, _gaps, _src = interval_charge_Ah(df)
+    if coulombic_efficiency != 1.0:
+        dq = np.where(dq > 0, coulombic_efficiency * dq, dq)
+    return np.concatenate(([0.0], np.cumsum(dq)))
+
+
+def _full_charge_rows(steps: pd.DataFrame, v_max: float) -> np.ndarray:
+    """Last row of each CV-terminated charge step ending within 20 mV of the
+    record's highest voltage (a CC charge to the cut-off is not "full": it
+    stops short by the polarisation at that rate)."""
+    kinds = steps["kind"].to_numpy().astype(str)
+    full = (kinds == "cv_charge") & (steps["v_end_V"].to_numpy() >= v_max - LIMIT_TOL_V)
+    return steps["stop_row"].to_numpy()[full] - 1
+
+
+def _empty_rows(steps: pd.DataFrame, v_min: float) -> np.ndarray:
+    """Last row of each CC/CV discharge step that ends at the lower cut-off
+    (a short pulse reaching the lowest voltage is not "empty")."""
+    kinds = steps["kind"].to_numpy().astype(str)
+    dis = np.isin(kinds, ["cc_discharge", "cv_discharge"]) & \
+        (steps["v_end_V"].to_numpy() <= v_min + LIMIT_TOL_V)
+    return steps["stop_row"].to_numpy()[dis] - 1
+
+
+def estimate_capacity(df: pd.DataFrame, steps: pd.DataFrame | None = None, *,
+                      capacity_Ah: float | None = None) -> CapacityEstimate:
+    """Capacity (Ah) and coulombic efficiency of the cell in *df*.
+
+    Parameters
+    ----------
+    df : DataFrame
+        Canonical record.
+    steps : DataFrame, optional
+        :func:`cyclerkit.segment.segment_steps` of *df* (computed if omitted).
+    capacity_Ah : float, optional
+        The user's value; used as is (``method="user"``) but the efficiency is
+        still measured where possible.
+
+    Notes
+    -----
+    A *full discharge* runs from a fully charged state (the end of a CV
+    charge) to the end of a discharge step at the lower cut-off (the lowest
+    voltage of the record, +-20 mV); its capacity is the net counted charge
+    between them (charge pulses in between are subtracted, rests add nothing),
+    i.e. the capacity at the rates of the test.  The coulombic efficiency is
+    Q_out / Q_in of a full cycle: a full discharge followed by a charge back to
+    a CV-terminated full state.
+    """
+    if steps is None:
+        steps = segment_steps(df)
+    v = df["voltage_volt"].to_numpy(dtype=float)
+    v_min, v_max = float(np.nanmin(v)), float(np.nanmax(v))
+    q = cumulative_charge_Ah(df)
+    full = _full_charge_rows(steps, v_max)
+    empty = _empty_rows(steps, v_min)
+    notes: list[str] = []
+    discharges: list[float] = []
+    pairs: list[tuple[int, int]] = []
+    for e in empty:
+        prior = full[full < e]
+        if len(prior):
+            f = int(prior[-1])
+            # one pair per full charge: keep the first cut-off reached after it
+            if pairs and pairs[-1][0] == f:
+                continue
+            pairs.append((f, int(e)))
+            discharges.append(float(q[f] - q[e]))
+    eta = 1.0
+    etas = []
+    for f, e in pairs:
+        nxt = full[full > e]
+        if len(nxt):
+            g = int(nxt[0])
+            seg_dq = np.diff(q[e:g + 1])
+            q_in = float(seg_dq[seg_dq > 0].sum())
+            q_out = float(-seg_dq[seg_dq < 0].sum())
+            if q_in > 0:
+                etas.append((q[f] - q[e]) / (q_in - q_out) if q_in - q_out > 0 else np.nan)
+    etas = [x for x in etas if np.isfinite(x) and 0.8 < x <= 1.05]
+    if etas:
+        eta = float(np.median(etas))
+        notes.append(f"coulombic efficiency {eta:.4f} from {len(etas)} full cycle(s) (discharge Ah / recharge Ah)")
+    else:
+        notes.append("no full discharge-recharge cycle in the record: coulombic efficiency taken as 1.0")
+    if capacity_Ah is not None:
+        if not np.isfinite(capacity_Ah) or capacity_Ah <= 0:
+            raise DataError(f"capacity_Ah must be a positive number of Ah, got {capacity_Ah!r}")
+        if discharges:
+            notes.append(f"user capacity {capacity_Ah:.4g} Ah; the record's full discharge gives "
+                         f"{np.median(discharges):.4g} Ah")
+        return CapacityEstimate(float(capacity_Ah), "user", eta, notes, discharges)
+    if discharges:
+        cap = float(np.median(discharges))
+        notes.insert(0, f"{len(discharges)} full discharge(s) from the end of a CV charge to the "
+                        f"lower cut-off {v_min:.3f} V")
+        return CapacityEstimate(cap, "full_discharge", eta, notes, discharges)
+    # fallback: span of the counted charge over the record
+    cap = float(np.ptp(q))
+    if not np.isfinite(cap) or cap <= 0:
+        raise DataError("no full discharge (fully charged state to the lower cut-off) and no charge moved in "
+                        "the record: give the capacity (capacity_Ah / --capacity-Ah)")
+    notes.insert(0, "no full discharge from a CV-terminated charge to the lower cut-off was found: capacity is "
+                    f"the span of the counted charge over the record (voltage {v_min:.3f}-{v_max:.3f} V), "
+                    "a lower bound unless the record starts full and ends empty; "
+                    "give capacity_Ah to override")
+    return CapacityEstimate(cap, "charge_span", eta, notes, discharges)
+
+
+def soc_anchor(df: pd.DataFrame, steps: pd.DataFrame | None = None) -> tuple[int, float, str]:
+    """Row and SOC value of the anchor (rule in the module docstring).
+
+    Returns
+    -------
+    row : int
+    soc : float
+    reason : str
+    """
+    if steps is None:
+        steps = segment_steps(df)
+    v = df["voltage_volt"].to_numpy(dtype=float)
+    v_min, v_max = float(np.nanmin(v)), float(np.nanmax(v))
+    full = _full_charge_rows(steps, v_max)
+    if len(full):
+        return int(full[0]), 1.0, f"end of the first CV charge (row {int(full[0])}) = 100 % SOC"
+    empty = _empty_rows(steps, v_min)
+    if len(empty):
+        return int(empty[0]), 0.0, f"end of the first discharge to the lower cut-off {v_min:.3f} V = 0 % SOC"
+    kinds = steps["kind"].to_numpy().astype(str)
+    if kinds[0] == "rest" and v[0] >= v_max - LIMIT_TOL_V:
+        return 0, 1.0, f"record starts at rest at its highest voltage {v[0]:.3f} V = 100 % SOC"
+    raise DataError("cannot anchor the SOC: the record has no CV-terminated charge, no discharge to a cut-off "
+                    "and does not start at rest at its top voltage; give the SOC of the first row (anchor=0.8)")
+
+
+def soc_trace(df: pd.DataFrame, capacity_Ah: float, *, coulombic_efficiency: float = 1.0,
+              anchor: str | float = "auto", steps: pd.DataFrame | None = None) -> np.ndarray:
+    """SOC (fraction, 1 = full) of every row by coulomb counting.
+
+    Parameters
+    ----------
+    df : DataFrame
+        Canonical record (current > 0 charges).
+    capacity_Ah : float
+        Capacity C_N (Ah).
+    coulombic_efficiency : float
+        eta, applied to charge (current > 0).
+    anchor : {"auto", "full", "empty"} or float
+        ``"auto"``: rule of the module docstring; ``"full"``: SOC = 1 at the end
+        of the first CV charge; ``"empty"``: SOC = 0 at the first discharge to
+        the lower cut-off; a number: the SOC of the first row.
+    steps : DataFrame, optional
+        Step table of *df* (computed if omitted).
+
+    Returns
+    -------
+    ndarray of float
+        SOC per row; not clipped (values slightly outside [0, 1] show
+        counting drift or a capacity below the true one).
+    """
+    if not np.isfinite(capacity_Ah) or capacity_Ah <= 0:
+        raise DataError(f"capacity_Ah must be a positive number of Ah, got {capacity_Ah!r}")
+    q = cumulative_charge_Ah(df, coulombic_efficiency=coulombic_efficiency)
+    if isinstance(anchor, (int, float, np.floating)) and not isinstance(anchor, bool):
+        return float(anchor) + q / capacity_Ah
+    if steps is None:
+        steps = segment_steps(df)
+    v = df["voltage_volt"].to_numpy(dtype=float)
+    if anchor == "full":
+        rows = _full_charge_rows(steps, float(np.nanmax(v)))
+        if not len(rows):
+            raise DataError("anchor='full' but the record has no CV-terminated charge")
+        row, val = int(rows[0]), 1.0
+    elif anchor == "empty":
+        rows = _empty_rows(steps, float(np.nanmin(v)))
+        if not len(rows):
+            raise DataError("anchor='empty' but no discharge step ends at the record's lowest voltage")
+        row, val = int(rows[0]), 0.0
+    elif anchor == "auto":
+        row, val, _ = soc_anchor(df, steps)
+    else:
+        raise DataError(f"anchor must be 'auto', 'full', 'empty' or a number, got {anchor!r}")
+    return val + (q - q[row]) / capacity_Ah
