@@ -1,0 +1,1213 @@
+"""Equivalent-circuit cell model: N-RC Thevenin model with SOC/temperature
+lookup tables, hysteresis, Arrhenius resistances and a lumped thermal model.
+
+Model (METHOD.md §2, paper eqs. 6-8).  In the paper's sign (``I_d > 0`` on
+discharge, ``I_d = -current_A``)::
+
+    V      = Em(SOC, T) + Vh - I_d * R0 - sum_k Vk
+    dVk/dt = -Vk / tau_k + I_d / Ck                       (tau_k = Rk * Ck)
+    SOC    = SOC0 + 1/(3600 Q) * int(eta_i * current_A) dt, eta_i = eta on charge, 1 on discharge
+    CT dT/dt = -(T - Ta) / RT + Ps,   Ps = I^2 R0 + sum_k Vk^2 / Rk
+
+Everything public in this module takes and returns cyclerkit's sign,
+``current_A > 0`` charges the cell; the conversion to ``I_d`` is internal.
+
+Discretisation
+--------------
+Zero-order hold, *forward*: the current logged at sample ``n`` is taken as
+flowing over ``[t_n, t_{n+1})`` (a cycler's first record of a step already
+carries the new current).  Voltage at sample ``n`` uses the states at
+``t_n``, so a current edge at sample ``n`` shows the ``R0`` jump at ``n``
+and the RC response from ``n + 1`` on.  The RC update is exact for a held
+current::
+
+    Vk[n+1] = Vk[n] * exp(-dt/tau_k) + Rk * (1 - exp(-dt/tau_k)) * I_d[n]
+
+with ``Rk``/``tau_k`` evaluated at ``(SOC[n], T[n])``.  Non-uniform time steps
+are handled exactly the same way.
+
+Hysteresis
+----------
+The OCV used is the mean curve ``ocv_V`` plus a state ``h`` in ``[-1, 1]``
+that moves toward ``+1`` (charge branch ``ocv_charge_V``) while charging and
+toward ``-1`` (discharge branch ``ocv_discharge_V``) while discharging:
+``dh/dQ = (sign(I) - h) / (Q * hysteresis_soc_scale)``, i.e. the branch
+switches exponentially over a charge throughput of
+``hysteresis_soc_scale`` x capacity (default 1 % SOC).  After any 10 % SOC
+step the state sits on the branch of the last current sign to better than
+1e-4 of the hysteresis width.  ``hysteresis_soc_scale = 0`` gives the plain
+"last non-zero current sign" switch (with a voltage jump at every reversal).
+At rest ``h`` is held.
+
+Temperature interpolation
+-------------------------
+Between table temperatures ``ln R`` is linear in ``1/T`` (kelvin), which is
+exact for Arrhenius-shaped data; outside the table range resistances are
+extrapolated with the element's activation energy where one is given, else
+clamped.  OCV and time constants are linear in ``T`` between tables and
+clamped outside.  SOC: linear, clamped at the ends of the grid.
+
+parameters.json schema
+----------------------
+Written by ``cyclerkit characterise``, read by :meth:`CellModel.from_parameters`::
+
+    { "capacity_Ah": float, "coulombic_efficiency": float,
+      "n_rc": 2,
+      "tables": [ { "temperature_C": float,
+                    "soc": [..], "ocv_V": [..], "ocv_charge_V": [..], "ocv_discharge_V": [..],
+                    "r0_ohm": [..], "r1_ohm": [..], "c1_F": [..], "tau1_s": [..],
+                    "r2_ohm": [..], "c2_F": [..], "tau2_s": [..], (r3_ohm, c3_F, tau3_s when n_rc=3)
+                    "fit_rmse_mV": [..], "bandwidth_Hz": [..] }, ... ],
+                    # equal-length lists, null = not measurable
+      "arrhenius": { "ea_J_per_mol": float, "ea_stderr_J_per_mol": float, "t_ref_C": float,
+                     "elements": { "r0": {"ea_J_per_mol":..,"ea_stderr_J_per_mol":..},
+                                   "r1": {...}, "r2": {...} } },
+      "thermal": { "heat_capacity_J_per_K": float|null, "thermal_resistance_K_per_W": float|null },
+      "voltage_limits_V": [v_min, v_max],
+      "validation": [ {"file": str, "rmse_mV": float, "max_error_mV": float} ],
+      "source_files": [str] }
+
+Reading rules: SOC is a fraction 0-1; ``soc`` lists need not be equal across
+tables (all tables are resampled onto the union of the grids); ``null``
+entries are filled by linear interpolation along SOC (constant beyond the
+measured ends); ``tauk_s`` wins over ``ck_F`` (``tau = R*C`` is used where
+only ``C`` is given); the global ``arrhenius.ea_J_per_mol`` applies to R0
+unless ``elements.r0`` is given; ``arrhenius``, ``thermal``,
+``voltage_limits_V``, the OCV branches, ``fit_rmse_mV``, ``bandwidth_Hz``,
+``validation`` and ``source_files`` are optional.  An optional
+``"hysteresis": {"soc_scale": float}`` sets :attr:`CellModel.hysteresis_soc_scale`.
+
+References
+----------
+METHOD.md §2; G. L. Plett, *Battery Management Systems Vol. 1* (2015), ch. 2
+(ESC hysteresis state); the paper's eqs. 6-8.
+"""
+from __future__ import annotations
+
+import bisect
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import numpy as np
+
+from .errors import ConfigError, DataError
+
+#: Molar gas constant, J/(mol K).
+R_GAS = 8.314462618
+#: 0 degC in kelvin.
+KELVIN = 273.15
+#: Largest exponent range handled in one block by the recursion solver.
+_BLOCK = 400.0
+#: Per-sample decay exponent beyond which the previous state is irrelevant
+#: (exp(-40) ~ 4e-18): clipping keeps the block exponents bounded.
+_MAX_INC = 40.0
+
+
+# ---------------------------------------------------------------------------
+# the model
+# ---------------------------------------------------------------------------
+
+def _fill_along_soc(tab: np.ndarray, soc: np.ndarray, name: str) -> np.ndarray:
+    """Fill NaN entries of a (nT, nSOC) table by linear interpolation along
+    SOC (constant beyond the last finite value); rows with no finite value
+    are copied from the nearest temperature row that has data."""
+    out = np.array(tab, dtype=float, copy=True)
+    good_rows = []
+    for r in range(out.shape[0]):
+        row = out[r]
+        ok = np.isfinite(row)
+        if ok.all():
+            good_rows.append(r)
+            continue
+        if not ok.any():
+            continue
+        out[r] = np.interp(soc, soc[ok], row[ok])
+        good_rows.append(r)
+    if not good_rows:
+        raise ConfigError(f"table {name!r} has no finite value at any SOC or temperature")
+    for r in range(out.shape[0]):
+        if r not in good_rows:
+            nearest = min(good_rows, key=lambda g: abs(g - r))
+            out[r] = out[nearest]
+    return out
+
+
+@dataclass(eq=False)
+class CellModel:
+    """Lookup-table N-RC equivalent-circuit model of one cell.
+
+    Attributes
+    ----------
+    capacity_Ah : float
+        Capacity used for coulomb counting, Ah.
+    soc : ndarray, shape (nSOC,)
+        Ascending SOC grid, fraction 0-1.
+    temperatures_C : ndarray, shape (nT,)
+        Ascending table temperatures, degC (length >= 1).
+    ocv_V : ndarray, shape (nT, nSOC)
+        Mean open-circuit voltage Em, V.
+    r0_ohm : ndarray, shape (nT, nSOC)
+        Series resistance, ohm.
+    r_ohm, tau_s : list of ndarray, each (nT, nSOC)
+        Resistance (ohm) and time constant (s) of RC pair k (1 to 3 pairs).
+    coulombic_efficiency : float
+        eta, applied to charge current.
+    ocv_charge_V, ocv_discharge_V : ndarray or None
+        Hysteresis branches; ``None`` means "same as ``ocv_V``".
+    ea_J_per_mol : dict
+        Activation energy per element (``"r0"``, ``"r1"``, ...), J/mol, used to
+        extrapolate resistance beyond the table temperatures.
+    t_ref_C : float
+        Arrhenius reference temperature (informational; tables are absolute).
+    heat_capacity_J_per_K, thermal_resistance_K_per_W : float or None
+        Lumped thermal CT and RT; either ``None`` makes the model isothermal.
+    v_min_V, v_max_V : float or None
+        Cell voltage limits.
+    hysteresis_soc_scale : float
+        Charge throughput (fraction of capacity) over which the hysteresis
+        state switches branch (e-folding); 0 = instant switch.
+
+    NaN table entries are filled along SOC at construction.
+    """
+
+    capacity_Ah: float
+    soc: np.ndarray
+    temperatures_C: np.ndarray
+    ocv_V: np.ndarray
+    r0_ohm: np.ndarray
+    r_ohm: list = field(default_factory=list)
+    tau_s: list = field(default_factory=list)
+    coulombic_efficiency: float = 1.0
+    ocv_charge_V: np.ndarray | None = None
+    ocv_discharge_V: np.ndarray | None = None
+    ea_J_per_mol: dict = field(default_factory=dict)
+    t_ref_C: float = 25.0
+    heat_capacity_J_per_K: float | None = None
+    thermal_resistance_K_per_W: float | None = None
+    v_min_V: float | None = None
+    v_max_V: float | None = None
+    hysteresis_soc_scale: float = 0.01
+    name: str = ""
+
+    # ------------------------------------------------------------------ init
+    def __post_init__(self) -> None:
+        self.capacity_Ah = float(self.capacity_Ah)
+        if not self.capacity_Ah > 0:
+            raise ConfigError(f"capacity_Ah must be > 0, got {self.capacity_Ah}")
+        self.coulombic_efficiency = float(self.coulombic_efficiency)
+        if not 0 < self.coulombic_efficiency <= 1.0 + 1e-12:
+            raise ConfigError(f"coulombic_efficiency must be in (0, 1], got {self.coulombic_efficiency}")
+        soc = np.atleast_1d(np.asarray(self.soc, dtype=float))
+        temps = np.atleast_1d(np.asarray(self.temperatures_C, dtype=float))
+        if soc.ndim != 1 or soc.size < 1 or not np.all(np.isfinite(soc)):
+            raise ConfigError("soc grid must be a 1-D array of finite fractions")
+        if np.any(np.diff(soc) <= 0):
+            raise ConfigError("soc grid must be strictly ascending")
+        if soc[0] < -0.5 or soc[-1] > 1.5:
+            raise ConfigError(f"soc grid must be fractions 0-1 (got {soc[0]}..{soc[-1]}; percent?)")
+        if temps.ndim != 1 or temps.size < 1 or np.any(np.diff(temps) <= 0):
+            raise ConfigError("temperatures_C must be a strictly ascending 1-D array")
+        self.soc, self.temperatures_C = soc, temps
+        shape = (temps.size, soc.size)
+
+        def table(x, name):
+            a = np.asarray(x, dtype=float)
+            if a.ndim == 1 and temps.size == 1:
+                a = a[None, :]
+            if a.ndim == 0:
+                a = np.full(shape, float(a))
+            if a.shape != shape:
+                raise ConfigError(f"table {name!r} has shape {a.shape}, expected (n_temperatures, n_soc) = {shape}")
+            return _fill_along_soc(a, soc, name)
+
+        self.ocv_V = table(self.ocv_V, "ocv_V")
+        self.r0_ohm = table(self.r0_ohm, "r0_ohm")
+        if len(self.r_ohm) != len(self.tau_s):
+            raise ConfigError(f"r_ohm has {len(self.r_ohm)} RC pairs but tau_s has {len(self.tau_s)}")
+        if len(self.r_ohm) > 3:
+            raise ConfigError(f"at most 3 RC pairs are supported, got {len(self.r_ohm)}")
+        self.r_ohm = [table(r, f"r{k + 1}_ohm") for k, r in enumerate(self.r_ohm)]
+        self.tau_s = [table(t, f"tau{k + 1}_s") for k, t in enumerate(self.tau_s)]
+        for name, a in [("r0_ohm", self.r0_ohm)] + [(f"r{k + 1}_ohm", r) for k, r in enumerate(self.r_ohm)] \
+                + [(f"tau{k + 1}_s", t) for k, t in enumerate(self.tau_s)]:
+            if np.any(a <= 0):
+                raise ConfigError(f"table {name!r} must be > 0 everywhere (min {a.min():.4g})")
+        for attr in ("ocv_charge_V", "ocv_discharge_V"):
+            v = getattr(self, attr)
+            if v is not None:
+                a = np.asarray(v, dtype=float)
+                if a.size and not np.isfinite(a).any():
+                    setattr(self, attr, None)
+                else:
+                    setattr(self, attr, table(a, attr))
+        self.ea_J_per_mol = {str(k).lower(): float(v) for k, v in (self.ea_J_per_mol or {}).items()
+                             if v is not None and np.isfinite(v)}
+        for k in self.ea_J_per_mol:
+            if k != "r0" and not (k.startswith("r") and k[1:].isdigit() and 1 <= int(k[1:]) <= self.n_rc):
+                raise ConfigError(f"ea_J_per_mol key {k!r} is not an element of this model (r0..r{self.n_rc})")
+        for attr in ("heat_capacity_J_per_K", "thermal_resistance_K_per_W"):
+            v = getattr(self, attr)
+            if v is not None:
+                v = float(v)
+                if not (np.isfinite(v) and v > 0):
+                    raise ConfigError(f"{attr} must be > 0 or None, got {v}")
+                setattr(self, attr, v)
+        self.hysteresis_soc_scale = float(self.hysteresis_soc_scale)
+        if self.hysteresis_soc_scale < 0:
+            raise ConfigError("hysteresis_soc_scale must be >= 0")
+        self._build_tables()
+
+    def _build_tables(self) -> None:
+        """Precompute padded, flattened tables for fast vectorised lookup."""
+        soc, temps = self.soc, self.temperatures_C
+        self._soc_range = (float(soc[0]), float(soc[-1]))
+        self._t_range = (float(temps[0]), float(temps[-1]))
+        soc_p = soc if soc.size >= 2 else np.array([soc[0], soc[0] + 1.0])
+        t_p = temps if temps.size >= 2 else np.array([temps[0], temps[0] + 1.0])
+        self._soc_p, self._t_p = soc_p, t_p
+        self._x_p = 1.0 / (t_p + KELVIN)
+        self._nsp, self._ntp = soc_p.size, t_p.size
+
+        def pad(a):
+            if soc.size < 2:
+                a = np.repeat(a, 2, axis=1)
+            if temps.size < 2:
+                a = np.repeat(a, 2, axis=0)
+            return a
+
+        ocv_c = self.ocv_charge_V if self.ocv_charge_V is not None else self.ocv_V
+        ocv_d = self.ocv_discharge_V if self.ocv_discharge_V is not None else self.ocv_V
+        n = self.n_rc
+        # columns: tau1..n (linear in T), ln r0, ln r1..n (linear in 1/T)
+        # column-major (k, nT*nSOC) tables: 1-D takes per column are much
+        # faster than row gathers on strided views
+        self._tau_tab = np.ascontiguousarray(np.stack([pad(t).ravel() for t in self.tau_s])
+                                             if n else np.empty((0, self._ntp * self._nsp)))
+        self._lnr_tab = np.ascontiguousarray(np.stack([pad(np.log(self.r0_ohm)).ravel()]
+                                                      + [pad(np.log(r)).ravel() for r in self.r_ohm]))
+        self._ocv_tab = np.ascontiguousarray(np.stack([pad(self.ocv_V).ravel(), pad(ocv_c).ravel(),
+                                                       pad(ocv_d).ravel()]))
+        self._ea = np.array([self.ea_J_per_mol.get("r0", 0.0)]
+                            + [self.ea_J_per_mol.get(f"r{k + 1}", 0.0) for k in range(n)])
+        self._t_dependent = temps.size > 1 or bool(np.any(self._ea != 0))
+
+    # ------------------------------------------------------------ properties
+    @property
+    def n_rc(self) -> int:
+        """Number of RC pairs."""
+        return len(self.r_ohm)
+
+    @property
+    def has_hysteresis(self) -> bool:
+        """True when distinct charge/discharge OCV branches are present."""
+        return self.ocv_charge_V is not None or self.ocv_discharge_V is not None
+
+    @property
+    def isothermal(self) -> bool:
+        """True when the model has no thermal parameters."""
+        return self.heat_capacity_J_per_K is None or self.thermal_resistance_K_per_W is None
+
+    @property
+    def c_F(self) -> list[np.ndarray]:
+        """RC capacitances ``tau_k / R_k``, F."""
+        return [t / r for r, t in zip(self.r_ohm, self.tau_s)]
+
+    # ------------------------------------------------------------ indexing
+    def _soc_index(self, soc: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        sp = self._soc_p
+        s = np.clip(soc, self._soc_range[0], self._soc_range[1])
+        i = np.searchsorted(sp, s, side="right") - 1
+        np.clip(i, 0, self._nsp - 2, out=i)
+        w = (s - sp[i]) / (sp[i + 1] - sp[i])
+        return i, w
+
+    def _temp_index(self, temperature_C: np.ndarray):
+        """Bracket index, linear weight in T, weight in 1/T and the 1/T
+        distance beyond the table range (for Arrhenius extrapolation)."""
+        T = np.asarray(temperature_C, dtype=float)
+        if self.temperatures_C.size == 1:
+            z = np.zeros(T.shape)
+            x = 1.0 / (T + KELVIN)
+            return np.zeros(T.shape, dtype=np.intp), z, z, x - self._x_p[0]
+        tp, xp = self._t_p, self._x_p
+        Tc = np.clip(T, self._t_range[0], self._t_range[1])
+        j = np.searchsorted(tp, Tc, side="right") - 1
+        np.clip(j, 0, self._ntp - 2, out=j)
+        wl = (Tc - tp[j]) / (tp[j + 1] - tp[j])
+        xc = 1.0 / (Tc + KELVIN)
+        wg = (xc - xp[j]) / (xp[j + 1] - xp[j])
+        extra = 1.0 / (T + KELVIN) - xc
+        return j, wl, wg, extra
+
+    def _bilinear(self, tab: np.ndarray, i, ws, j, wt) -> np.ndarray:
+        """Interpolate every row of a (k, nT*nSOC) column-major table at the
+        per-sample SOC bracket (i, ws) and temperature bracket (j, wt);
+        returns (k, N)."""
+        nsp = self._nsp
+        out = np.empty((tab.shape[0], i.size))
+        if tab.shape[0] == 0:
+            return out
+        base = j * nsp + i if self.temperatures_C.size > 1 else i
+        b1 = base + 1
+        if self.temperatures_C.size > 1:
+            b2 = base + nsp
+            b3 = b2 + 1
+        for c in range(tab.shape[0]):
+            col = tab[c]
+            a = col.take(base)
+            lo = col.take(b1)
+            lo -= a
+            lo *= ws
+            lo += a
+            if self.temperatures_C.size > 1:
+                a = col.take(b2)
+                hi = col.take(b3)
+                hi -= a
+                hi *= ws
+                hi += a
+                hi -= lo
+                hi *= wt
+                lo += hi
+            out[c] = lo
+        return out
+
+    def _dynamic(self, i, ws, T) -> tuple[np.ndarray, np.ndarray]:
+        """(tau (n_rc, N), R (1 + n_rc, N)) at the SOC bracket (i, ws) and T."""
+        j, wl, wg, extra = self._temp_index(T)
+        tau = self._bilinear(self._tau_tab, i, ws, j, wl)
+        lnr = self._bilinear(self._lnr_tab, i, ws, j, wg)
+        if np.any(self._ea != 0):
+            lnr += (self._ea / R_GAS)[:, None] * extra[None, :]
+        return tau, np.exp(lnr, out=lnr)
+
+    def _ocv_cols(self, i, ws, T) -> np.ndarray:
+        """(3, N): mean, charge and discharge OCV."""
+        j, wl, _, _ = self._temp_index(T)
+        return self._bilinear(self._ocv_tab, i, ws, j, wl)
+
+    # --------------------------------------------------------------- lookup
+    def lookup(self, soc, temperature_C=25.0) -> dict[str, np.ndarray]:
+        """Parameters at the given SOC (fraction) and temperature (degC).
+
+        Vectorised; *soc* and *temperature_C* broadcast against each other.
+
+        Returns
+        -------
+        dict
+            ``ocv_V`` (mean), ``ocv_charge_V``, ``ocv_discharge_V``,
+            ``hysteresis_V`` (charge - discharge), ``r0_ohm``, ``rk_ohm``,
+            ``tauk_s``, ``ck_F`` for k = 1..n_rc.  Short aliases ``ocv``,
+            ``r0``, ``rk``, ``tauk`` are included.  Arrays have the broadcast
+            shape (0-d for scalar inputs).
+        """
+        s, T = np.broadcast_arrays(np.asarray(soc, dtype=float), np.asarray(temperature_C, dtype=float))
+        shape = s.shape
+        s, T = s.ravel(), T.ravel()
+        i, ws = self._soc_index(s)
+        tau, R = self._dynamic(i, ws, T)
+        ocv = self._ocv_cols(i, ws, T)
+        out: dict[str, np.ndarray] = {
+            "ocv_V": ocv[0].reshape(shape),
+            "ocv_charge_V": ocv[1].reshape(shape),
+            "ocv_discharge_V": ocv[2].reshape(shape),
+            "hysteresis_V": (ocv[1] - ocv[2]).reshape(shape),
+            "r0_ohm": R[0].reshape(shape),
+        }
+        for k in range(self.n_rc):
+            out[f"r{k + 1}_ohm"] = R[k + 1].reshape(shape)
+            out[f"tau{k + 1}_s"] = tau[k].reshape(shape)
+            out[f"c{k + 1}_F"] = (tau[k] / R[k + 1]).reshape(shape)
+        aliases = {"ocv": out["ocv_V"], "r0": out["r0_ohm"]}
+        for k in range(self.n_rc):
+            aliases[f"r{k + 1}"] = out[f"r{k + 1}_ohm"]
+            aliases[f"tau{k + 1}"] = out[f"tau{k + 1}_s"]
+        out.update(aliases)
+        return out
+
+    # ---------------------------------------------------------- construction
+    @classmethod
+    def constant(cls, capacity_Ah: float = 3.0, *, r0_ohm: float = 0.02,
+                 r_ohm: Sequence[float] = (0.01, 0.015), tau_s: Sequence[float] = (20.0, 400.0),
+                 ocv_V: float | Sequence[float] = 3.7, soc: Sequence[float] | None = None,
+                 hysteresis_V: float = 0.0, coulombic_efficiency: float = 1.0,
+                 ea_J_per_mol: Mapping[str, float] | None = None, t_ref_C: float = 25.0,
+                 heat_capacity_J_per_K: float | None = None,
+                 thermal_resistance_K_per_W: float | None = None,
+                 v_min_V: float | None = None, v_max_V: float | None = None,
+                 hysteresis_soc_scale: float = 0.01) -> "CellModel":
+        """Model with SOC-independent R/tau at one temperature (``t_ref_C``).
+
+        Parameters
+        ----------
+        ocv_V
+            Scalar (flat OCV) or values on *soc* (default grid: 0..1,
+            ``len(ocv_V)`` points).
+        hysteresis_V
+            Full charge-minus-discharge branch width, V (branches at
+            ``ocv_V +- hysteresis_V/2``).
+        ea_J_per_mol
+            Activation energies per element for Arrhenius scaling away from
+            ``t_ref_C``.
+        """
+        ocv = np.atleast_1d(np.asarray(ocv_V, dtype=float))
+        if soc is None:
+            soc_arr = np.array([0.0, 1.0]) if ocv.size == 1 else np.linspace(0.0, 1.0, ocv.size)
+        else:
+            soc_arr = np.asarray(soc, dtype=float)
+        if ocv.size == 1:
+            ocv = np.full(soc_arr.size, ocv[0])
+        if ocv.size != soc_arr.size:
+            raise ConfigError(f"ocv_V has {ocv.size} values but soc has {soc_arr.size}")
+        full = lambda v: np.full((1, soc_arr.size), float(v))  # noqa: E731
+        ocv2 = ocv[None, :]
+        kw = {}
+        if hysteresis_V:
+            kw = dict(ocv_charge_V=ocv2 + hysteresis_V / 2, ocv_discharge_V=ocv2 - hysteresis_V / 2)
+        return cls(capacity_Ah=capacity_Ah, soc=soc_arr, temperatures_C=np.array([t_ref_C], dtype=float),
+                   ocv_V=ocv2, r0_ohm=full(r0_ohm), r_ohm=[full(r) for r in r_ohm],
+                   tau_s=[full(t) for t in tau_s], coulombic_efficiency=coulombic_efficiency,
+                   ea_J_per_mol=dict(ea_J_per_mol or {}), t_ref_C=t_ref_C,
+                   heat_capacity_J_per_K=heat_capacity_J_per_K,
+                   thermal_resistance_K_per_W=thermal_resistance_K_per_W,
+                   v_min_V=v_min_V, v_max_V=v_max_V, hysteresis_soc_scale=hysteresis_soc_scale, **kw)
+
+    @classmethod
+    def from_parameters(cls, source: str | Path | Mapping[str, Any]) -> "CellModel":
+        """Build a model from a ``parameters.json`` path or an equivalent dict
+        (schema in the module docstring).
+
+        Raises
+        ------
+        ConfigError
+            Naming the file / table / key that is missing or inconsistent.
+        """
+        where = "parameters"
+        if isinstance(source, (str, Path)):
+            where = str(source)
+            try:
+                d = json.loads(Path(source).read_text(encoding="utf-8"))
+            except FileNotFoundError:
+                raise ConfigError(f"{where}: file not found (expected a parameters.json from "
+                                  "'cyclerkit characterise')") from None
+            except json.JSONDecodeError as exc:
+                raise ConfigError(f"{where}: not valid JSON ({exc})") from None
+        else:
+            d = dict(source)
+        return _model_from_dict(d, where)
+
+    def to_parameters(self) -> dict[str, Any]:
+        """The model as a ``parameters.json`` dict (module docstring schema)."""
+        def lst(a):
+            return [None if not np.isfinite(v) else float(v) for v in np.asarray(a, dtype=float)]
+
+        tables = []
+        for r, T in enumerate(self.temperatures_C):
+            t: dict[str, Any] = {"temperature_C": float(T), "soc": lst(self.soc),
+                                 "ocv_V": lst(self.ocv_V[r])}
+            if self.ocv_charge_V is not None:
+                t["ocv_charge_V"] = lst(self.ocv_charge_V[r])
+            if self.ocv_discharge_V is not None:
+                t["ocv_discharge_V"] = lst(self.ocv_discharge_V[r])
+            t["r0_ohm"] = lst(self.r0_ohm[r])
+            for k in range(self.n_rc):
+                t[f"r{k + 1}_ohm"] = lst(self.r_ohm[k][r])
+                t[f"c{k + 1}_F"] = lst(self.tau_s[k][r] / self.r_ohm[k][r])
+                t[f"tau{k + 1}_s"] = lst(self.tau_s[k][r])
+            tables.append(t)
+        d: dict[str, Any] = {"capacity_Ah": self.capacity_Ah,
+                             "coulombic_efficiency": self.coulombic_efficiency,
+                             "n_rc": self.n_rc, "tables": tables}
+        if self.ea_J_per_mol:
+            d["arrhenius"] = {"ea_J_per_mol": self.ea_J_per_mol.get("r0"), "ea_stderr_J_per_mol": None,
+                              "t_ref_C": self.t_ref_C,
+                              "elements": {k: {"ea_J_per_mol": v, "ea_stderr_J_per_mol": None}
+                                           for k, v in self.ea_J_per_mol.items()}}
+        d["thermal"] = {"heat_capacity_J_per_K": self.heat_capacity_J_per_K,
+                        "thermal_resistance_K_per_W": self.thermal_resistance_K_per_W}
+        if self.v_min_V is not None or self.v_max_V is not None:
+            d["voltage_limits_V"] = [self.v_min_V, self.v_max_V]
+        d["hysteresis"] = {"soc_scale": self.hysteresis_soc_scale}
+        return d
+
+
+def _model_from_dict(d: Mapping[str, Any], where: str) -> CellModel:
+    def need(m, key, ctx):
+        if key not in m or m[key] is None:
+            raise ConfigError(f"{where}: {ctx} is missing required key {key!r}")
+        return m[key]
+
+    cap = float(need(d, "capacity_Ah", "top level"))
+    eta = d.get("coulombic_efficiency")
+    eta = 1.0 if eta is None else float(eta)
+    tables = need(d, "tables", "top level")
+    if not isinstance(tables, list) or not tables:
+        raise ConfigError(f"{where}: 'tables' must be a non-empty list of per-temperature tables")
+    n_rc = d.get("n_rc")
+    if n_rc is None:
+        n_rc = 0
+        while f"r{n_rc + 1}_ohm" in tables[0]:
+            n_rc += 1
+    n_rc = int(n_rc)
+    if not 0 <= n_rc <= 3:
+        raise ConfigError(f"{where}: n_rc must be 0-3, got {n_rc}")
+
+    def arr(tab, key, ctx, n):
+        v = tab.get(key)
+        if v is None:
+            return None
+        a = np.array([np.nan if x is None else x for x in v], dtype=float)
+        if a.size != n:
+            raise ConfigError(f"{where}: {ctx} key {key!r} has {a.size} values but 'soc' has {n}")
+        return a
+
+    parsed = []
+    for ti, tab in enumerate(tables):
+        ctx = f"tables[{ti}]"
+        T = float(need(tab, "temperature_C", ctx))
+        soc = np.array(need(tab, "soc", ctx), dtype=float)
+        n = soc.size
+        if n == 0 or not np.all(np.isfinite(soc)):
+            raise ConfigError(f"{where}: {ctx} 'soc' must be a non-empty list of numbers")
+        if soc.max() > 1.5:
+            raise ConfigError(f"{where}: {ctx} 'soc' goes up to {soc.max()}: SOC must be a fraction 0-1, not percent")
+        cols: dict[str, np.ndarray | None] = {}
+        for key in ("ocv_V", "ocv_charge_V", "ocv_discharge_V"):
+            cols[key] = arr(tab, key, ctx, n)
+        if cols["ocv_V"] is None or not np.isfinite(cols["ocv_V"]).any():
+            c, dd = cols["ocv_charge_V"], cols["ocv_discharge_V"]
+            if c is None and dd is None:
+                raise ConfigError(f"{where}: {ctx} needs 'ocv_V' (or 'ocv_charge_V'/'ocv_discharge_V')")
+            cols["ocv_V"] = c if dd is None else dd if c is None else np.nanmean(np.vstack([c, dd]), axis=0)
+        r0 = arr(tab, "r0_ohm", ctx, n)
+        if r0 is None:
+            raise ConfigError(f"{where}: {ctx} is missing required key 'r0_ohm'")
+        cols["r0_ohm"] = r0
+        for k in range(1, n_rc + 1):
+            r = arr(tab, f"r{k}_ohm", ctx, n)
+            if r is None:
+                raise ConfigError(f"{where}: {ctx} is missing 'r{k}_ohm' (n_rc = {n_rc})")
+            tau = arr(tab, f"tau{k}_s", ctx, n)
+            c = arr(tab, f"c{k}_F", ctx, n)
+            if tau is None and c is None:
+                raise ConfigError(f"{where}: {ctx} needs 'tau{k}_s' or 'c{k}_F' (n_rc = {n_rc})")
+            if tau is None:
+                tau = r * c
+            elif c is not None:
+                tau = np.where(np.isfinite(tau), tau, r * c)
+            cols[f"r{k}_ohm"], cols[f"tau{k}_s"] = r, tau
+        # sort by SOC, average duplicates
+        order = np.argsort(soc, kind="stable")
+        soc = soc[order]
+        uniq, inv = np.unique(np.round(soc, 9), return_inverse=True)
+        for key, a in cols.items():
+            if a is None:
+                continue
+            a = a[order]
+            if uniq.size != soc.size:
+                s = np.zeros(uniq.size)
+                cnt = np.zeros(uniq.size)
+                ok = np.isfinite(a)
+                np.add.at(s, inv[ok], a[ok])
+                np.add.at(cnt, inv[ok], 1)
+                with np.errstate(invalid="ignore", divide="ignore"):
+                    a = np.where(cnt > 0, s / np.maximum(cnt, 1), np.nan)
+            cols[key] = a
+        parsed.append((T, uniq, cols))
+
+    parsed.sort(key=lambda p: p[0])
+    temps = np.array([p[0] for p in parsed])
+    if np.any(np.diff(temps) <= 0):
+        raise ConfigError(f"{where}: two tables have the same temperature_C ({temps.tolist()})")
+    grid = np.unique(np.concatenate([p[1] for p in parsed]))
+
+    def resample(key):
+        rows = []
+        for T, s, cols in parsed:
+            a = cols.get(key)
+            if a is None:
+                return None
+            ok = np.isfinite(a)
+            rows.append(np.interp(grid, s[ok], a[ok]) if ok.any() else np.full(grid.size, np.nan))
+        return np.vstack(rows)
+
+    # branches are used only if every table has them
+    kw: dict[str, Any] = {}
+    for key in ("ocv_charge_V", "ocv_discharge_V"):
+        if all(p[2].get(key) is not None and np.isfinite(p[2][key]).any() for p in parsed):
+            kw[key] = resample(key)
+    arrh = d.get("arrhenius") or {}
+    ea: dict[str, float] = {}
+    for name, el in (arrh.get("elements") or {}).items():
+        if isinstance(el, Mapping):
+            v = el.get("ea_J_per_mol")
+        else:
+            v = el
+        if v is not None:
+            ea[str(name).lower()] = float(v)
+    if "r0" not in ea and arrh.get("ea_J_per_mol") is not None:
+        ea["r0"] = float(arrh["ea_J_per_mol"])
+    ea = {k: v for k, v in ea.items() if k == "r0" or (k[1:].isdigit() and int(k[1:]) <= n_rc)}
+    t_ref = arrh.get("t_ref_C")
+    thermal = d.get("thermal") or {}
+    limits = d.get("voltage_limits_V") or [None, None]
+    if len(limits) != 2:
+        raise ConfigError(f"{where}: 'voltage_limits_V' must be [v_min, v_max]")
+    hyst = d.get("hysteresis") or {}
+    try:
+        return CellModel(
+            capacity_Ah=cap, coulombic_efficiency=eta, soc=grid, temperatures_C=temps,
+            ocv_V=resample("ocv_V"), r0_ohm=resample("r0_ohm"),
+            r_ohm=[resample(f"r{k}_ohm") for k in range(1, n_rc + 1)],
+            tau_s=[resample(f"tau{k}_s") for k in range(1, n_rc + 1)],
+            ea_J_per_mol=ea, t_ref_C=25.0 if t_ref is None else float(t_ref),
+            heat_capacity_J_per_K=thermal.get("heat_capacity_J_per_K"),
+            thermal_resistance_K_per_W=thermal.get("thermal_resistance_K_per_W"),
+            v_min_V=None if limits[0] is None else float(limits[0]),
+            v_max_V=None if limits[1] is None else float(limits[1]),
+            hysteresis_soc_scale=float(hyst.get("soc_scale", 0.01)),
+            name=str(d.get("name", "")), **kw)
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+
+
+# ---------------------------------------------------------------------------
+# linear time-varying first-order recursion
+# ---------------------------------------------------------------------------
+
+def _ltv_response(inc: np.ndarray, drive: np.ndarray, x0: float) -> np.ndarray:
+    """Solve ``x[n+1] = exp(-inc[n]) x[n] + (1 - exp(-inc[n])) drive[n]``.
+
+    Vectorised with cumulative log-products: with ``L[n] = sum_{m<n} inc[m]``
+    the solution is ``x[n] = e^{-L[n]} (x0 + sum_{m<n} g[m] e^{L[m+1]})``.
+    The exponent range is cut into blocks of at most ``_BLOCK`` so nothing
+    overflows; each block restarts from the exact state at its first sample
+    (a short Python loop over blocks, typically a few hundred for 1e6
+    samples).  Exact up to rounding for any non-negative *inc*.
+
+    Parameters
+    ----------
+    inc : ndarray (N-1,)
+        ``dt[n] / tau[n]`` (>= 0).
+    drive : ndarray (N-1,)
+        Steady-state target of each interval.
+    x0 : float
+        State at sample 0.
+
+    Returns
+    -------
+    ndarray (N,)
+    """
+    n = inc.size + 1
+    x = np.empty(n)
+    x[0] = x0
+    if n == 1:
+        return x
+    inc = np.minimum(inc, _MAX_INC)
+    g = -np.expm1(-inc) * drive
+    L = np.empty(n)
+    L[0] = 0.0
+    np.cumsum(inc, out=L[1:])
+    if L[-1] <= _BLOCK:
+        E = np.exp(L)
+        S = np.empty(n)
+        S[0] = 0.0
+        np.cumsum(g * E[1:], out=S[1:])
+        S += x0
+        np.divide(S, E, out=x)
+        return x
+    bid = np.floor(L * (1.0 / _BLOCK)).astype(np.int64)
+    starts = np.flatnonzero(np.concatenate(([True], bid[1:] != bid[:-1])))
+    ends = np.concatenate((starts[1:] - 1, [n - 1]))
+    E = np.exp(L - np.repeat(L[starts], ends - starts + 1))
+    terms = np.empty(n)
+    terms[0] = 0.0
+    np.multiply(g, E[1:], out=terms[1:])
+    terms[starts] = 0.0
+    xs = float(x0)
+    for s, e in zip(starts.tolist(), ends.tolist()):
+        seg = np.cumsum(terms[s:e + 1])
+        seg += xs
+        np.divide(seg, E[s:e + 1], out=x[s:e + 1])
+        if e + 1 < n:
+            xs = math.exp(-inc[e]) * x[e] + g[e]
+    return x
+
+
+# ---------------------------------------------------------------------------
+# current-driven simulation
+# ---------------------------------------------------------------------------
+
+@dataclass
+class SimulationResult:
+    """Output of :func:`simulate` (cyclerkit sign: current > 0 charges).
+
+    Attributes
+    ----------
+    time_s, current_A, voltage_V, soc, temperature_C, heat_W : ndarray (N,)
+        Terminal voltage V, SOC (fraction, not clamped), cell temperature
+        degC, heat generation Ps W, at each sample.
+    v_rc_V : ndarray (n_rc, N)
+        RC pair voltages at each sample, discharge-positive (the paper's Vk:
+        the terminal voltage is ``ocv - sum(v_rc) + current*R0``).
+    ocv_V : ndarray (N,)
+        OCV used at each sample (hysteresis branch included).
+    hysteresis_state : ndarray (N,)
+        Hysteresis state h (-1 discharge branch .. +1 charge branch).
+    r0_ohm : ndarray (N,)
+        Series resistance used at each sample.
+    """
+
+    time_s: np.ndarray
+    current_A: np.ndarray
+    voltage_V: np.ndarray
+    soc: np.ndarray
+    temperature_C: np.ndarray
+    v_rc_V: np.ndarray
+    heat_W: np.ndarray
+    ocv_V: np.ndarray
+    hysteresis_state: np.ndarray
+    r0_ohm: np.ndarray
+    thermal_iterations: int = 0
+
+    def final_state(self) -> dict[str, Any]:
+        """State at the last sample, as keyword arguments for a following
+        :func:`simulate` call that starts at that same instant."""
+        return {"soc0": float(self.soc[-1]), "temperature0_C": float(self.temperature_C[-1]),
+                "v_rc0_V": self.v_rc_V[:, -1].copy(), "hysteresis0": float(self.hysteresis_state[-1])}
+
+
+def _as_series(x, n: int, name: str) -> np.ndarray:
+    a = np.asarray(x, dtype=float)
+    if a.ndim == 0:
+        return np.full(n, float(a))
+    if a.shape != (n,):
+        raise DataError(f"{name} must be a scalar or have the same length as time_s ({n}), got shape {a.shape}")
+    return a
+
+
+def _check_time(time_s, current, name="current_A") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    t = np.asarray(time_s, dtype=float)
+    if t.ndim != 1 or t.size == 0:
+        raise DataError("time_s must be a non-empty 1-D array")
+    i = _as_series(current, t.size, name)
+    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(i))):
+        raise DataError(f"time_s and {name} must be finite (NaN/inf found)")
+    dt = np.diff(t)
+    if np.any(dt < 0):
+        k = int(np.flatnonzero(dt < 0)[0])
+        raise DataError(f"time_s must be non-decreasing (goes back at sample {k + 1}: {t[k]} -> {t[k + 1]} s)")
+    return t, i, dt
+
+
+def _hysteresis_trajectory(model: CellModel, current: np.ndarray, dt: np.ndarray, eff: np.ndarray,
+                           h0: float) -> np.ndarray:
+    sgn = np.sign(current[:-1])
+    if model.hysteresis_soc_scale > 0:
+        inc = np.abs(current[:-1]) * eff * dt / (3600.0 * model.capacity_Ah * model.hysteresis_soc_scale)
+        return _ltv_response(inc, sgn, h0)
+    # instant switch: sign of the last non-zero current before the sample
+    n = current.size
+    h = np.empty(n)
+    h[0] = h0
+    if n > 1:
+        idx = np.where(sgn != 0, np.arange(n - 1), -1)
+        np.maximum.accumulate(idx, out=idx)
+        h[1:] = np.where(idx >= 0, sgn[np.maximum(idx, 0)], h0)
+    return h
+
+
+def _branch_ocv(ocv3: np.ndarray, h: np.ndarray) -> np.ndarray:
+    mean, chg, dch = ocv3[0], ocv3[1], ocv3[2]
+    return mean + np.maximum(h, 0.0) * (chg - mean) + np.minimum(h, 0.0) * (mean - dch)
+
+
+def simulate(model: CellModel, time_s, current_A, *, soc0: float, temperature0_C: float | None = None,
+             ambient_C=25.0, thermal: bool = True, hysteresis: bool = True, v_rc0_V=None,
+             hysteresis0: float = 0.0, max_thermal_iterations: int = 8,
+             thermal_tol_K: float = 1e-3) -> SimulationResult:
+    """Simulate the cell's terminal voltage for a current profile.
+
+    Vectorised (no per-sample Python loop): SOC by cumulative sum, RC pairs
+    and temperature by the exact blocked log-product solution of the
+    discretised first-order recursions; the electro-thermal coupling is
+    resolved by fixed-point passes (the thermal time constant is >> dt, so
+    2-4 passes converge to ``thermal_tol_K``).
+
+    Parameters
+    ----------
+    model : CellModel
+    time_s : array (N,)
+        Sample times, s, non-decreasing, any spacing.
+    current_A : array (N,) or scalar
+        Cell current, A, > 0 charges (zero-order hold forward: sample n's
+        current flows over [t_n, t_n+1)).
+    soc0 : float
+        SOC at sample 0 (fraction).
+    temperature0_C : float, optional
+        Cell temperature at sample 0 (default: ambient at sample 0).
+    ambient_C : float or array (N,)
+        Ambient temperature, degC.
+    thermal : bool
+        Evolve the cell temperature with the lumped model (needs the model's
+        CT and RT; otherwise the cell stays at *temperature0_C*).
+    hysteresis : bool
+        Use the charge/discharge OCV branches (module docstring); False uses
+        the mean OCV.
+    v_rc0_V : array (n_rc,), optional
+        Initial RC voltages (discharge-positive), default relaxed (0).
+    hysteresis0 : float
+        Initial hysteresis state (-1 discharge branch, 0 mean, +1 charge).
+    max_thermal_iterations, thermal_tol_K
+        Fixed-point control for the electro-thermal coupling.
+
+    Returns
+    -------
+    SimulationResult
+    """
+    t, cur, dt = _check_time(time_s, current_A)
+    n = t.size
+    nrc = model.n_rc
+    ta = _as_series(ambient_C, n, "ambient_C")
+    T0 = float(ta[0] if temperature0_C is None else temperature0_C)
+    v0 = np.zeros(nrc) if v_rc0_V is None else np.asarray(v_rc0_V, dtype=float).reshape(-1)
+    if v0.size != nrc:
+        raise DataError(f"v_rc0_V must have {nrc} values (one per RC pair), got {v0.size}")
+    q = model.capacity_Ah * 3600.0
+    eff = np.where(cur[:-1] > 0, model.coulombic_efficiency, 1.0)
+    soc = np.empty(n)
+    soc[0] = soc0
+    np.cumsum(eff * cur[:-1] * dt / q, out=soc[1:])
+    soc[1:] += soc0
+    i_s, w_s = model._soc_index(soc)
+    i_d = -cur
+
+    thermal_on = bool(thermal) and not model.isothermal
+    if thermal_on:
+        rt = model.thermal_resistance_K_per_W
+        inc_t = dt / (rt * model.heat_capacity_J_per_K)
+    temp = np.full(n, T0)
+    vrc = np.zeros((nrc, n))
+    iterations = 0
+    while True:
+        iterations += 1
+        tau, R = model._dynamic(i_s, w_s, temp)
+        heat = i_d * i_d * R[0]
+        for k in range(nrc):
+            vrc[k] = _ltv_response(dt / tau[k, :-1], R[k + 1, :-1] * i_d[:-1], v0[k])
+            heat += vrc[k] * vrc[k] / R[k + 1]
+        if not thermal_on:
+            break
+        new = _ltv_response(inc_t, ta[:-1] + rt * heat[:-1], T0)
+        change = float(np.max(np.abs(new - temp)))
+        temp = new
+        if not model._t_dependent or change < thermal_tol_K or iterations >= max_thermal_iterations:
+            break
+    ocv3 = model._ocv_cols(i_s, w_s, temp)
+    if hysteresis and model.has_hysteresis:
+        h = _hysteresis_trajectory(model, cur, dt, eff, float(hysteresis0))
+        ocv = _branch_ocv(ocv3, h)
+    else:
+        h = np.full(n, float(hysteresis0))
+        ocv = ocv3[0]
+    v = ocv - i_d * R[0] - vrc.sum(axis=0)
+    return SimulationResult(time_s=t, current_A=cur, voltage_V=v, soc=soc, temperature_C=temp, v_rc_V=vrc,
+                            heat_W=heat, ocv_V=ocv, hysteresis_state=h, r0_ohm=R[0].copy(),
+                            thermal_iterations=iterations)
+
+
+# ---------------------------------------------------------------------------
+# power-driven simulation (sequential)
+# ---------------------------------------------------------------------------
+
+@dataclass
+class PowerSimulationResult:
+    """Output of :func:`simulate_power`.  Power and current > 0 = charging.
+
+    Attributes
+    ----------
+    time_s : ndarray (N,)
+    power_W, delivered_power_W, unmet_power_W : ndarray (N,)
+        Requested pack power, pack power actually exchanged, and
+        requested - delivered (W, same sign as the request when short).
+    pack_current_A, cell_current_A, pack_voltage_V, cell_voltage_V : ndarray (N,)
+    soc, temperature_C : ndarray (N,)
+        Cell SOC and temperature at each sample (state at the step start).
+    v_rc_V : ndarray (n_rc, N)
+        Cell RC voltages (discharge-positive).
+    current_limited, voltage_limited, power_limited : ndarray of bool (N,)
+        The current limit / a voltage limit clipped the current; the power
+        asked for exceeded the maximum deliverable (no real solution).
+    limited : ndarray of bool (N,)
+        Any of the above.
+    """
+
+    time_s: np.ndarray
+    power_W: np.ndarray
+    delivered_power_W: np.ndarray
+    unmet_power_W: np.ndarray
+    pack_current_A: np.ndarray
+    cell_current_A: np.ndarray
+    pack_voltage_V: np.ndarray
+    cell_voltage_V: np.ndarray
+    soc: np.ndarray
+    temperature_C: np.ndarray
+    v_rc_V: np.ndarray
+    current_limited: np.ndarray
+    voltage_limited: np.ndarray
+    power_limited: np.ndarray
+    n_series: int = 1
+    n_parallel: int = 1
+    iterations: int = 0
+
+    @property
+    def limited(self) -> np.ndarray:
+        return self.current_limited | self.voltage_limited | self.power_limited
+
+
+def simulate_power(model: CellModel, time_s, power_W, *, n_series: int = 1, n_parallel: int = 1,
+                   soc0: float, ambient_C=25.0, temperature0_C: float | None = None,
+                   current_limit_A: float | None = None, v_min_V: float | None = None,
+                   v_max_V: float | None = None, thermal: bool = True, hysteresis: bool = True,
+                   v_rc0_V=None, hysteresis0: float = 0.0, max_iterations: int = 4,
+                   soc_tol: float = 1e-9, temperature_tol_K: float = 1e-6) -> PowerSimulationResult:
+    """Simulate a pack of ``n_series x n_parallel`` identical cells driven by
+    a pack power profile (backward-facing vehicle model, METHOD.md §5).
+
+    Each step solves, for the cell current ``I`` (> 0 charging)::
+
+        P_cell = I * V(I),   V(I) = Em_h + I*R0 - sum_k Vk
+
+    (``Vk`` discharge-positive states at the step start, ``Em_h`` the OCV
+    with hysteresis), taking the root ``I = 2P / (E + sqrt(E^2 + 4 R0 P))``
+    that tends to ``P/E`` as ``R0 -> 0``.  When ``E^2 + 4 R0 P < 0`` (more
+    discharge power than the maximum ``E^2/(4 R0)``) the current at maximum
+    power ``-E/(2 R0)`` is used and ``power_limited`` set.  The current is
+    then clipped to ``+-current_limit_A/n_parallel`` and to the cell voltage
+    window ``[v_min_V, v_max_V]`` (flags ``current_limited``,
+    ``voltage_limited``).  States carry forward with the same discretisation
+    as :func:`simulate` (feeding the returned cell current to
+    :func:`simulate` reproduces the voltage).
+
+    The loop is sequential but works on plain floats: parameters are looked
+    up vectorised along a predicted SOC/temperature trajectory, the loop is
+    run, and the lookup is repeated on the new trajectory until SOC and
+    temperature agree to ``soc_tol`` / ``temperature_tol_K`` (normally 2-3
+    passes).
+
+    Parameters
+    ----------
+    power_W : array (N,) or scalar
+        PACK power, W, > 0 charges the pack; sample n's power is held over
+        [t_n, t_n+1).
+    n_series, n_parallel : int
+        Pack configuration.
+    current_limit_A : float, optional
+        PACK current magnitude limit, A.
+    v_min_V, v_max_V : float, optional
+        CELL voltage limits, V (default: the model's).
+
+    Returns
+    -------
+    PowerSimulationResult
+    """
+    t, p_pack, dt = _check_time(time_s, power_W, "power_W")
+    if int(n_series) < 1 or int(n_parallel) < 1:
+        raise ConfigError(f"n_series and n_parallel must be >= 1, got {n_series} x {n_parallel}")
+    ns, npar = int(n_series), int(n_parallel)
+    n = t.size
+    nrc = model.n_rc
+    ta = _as_series(ambient_C, n, "ambient_C")
+    T0 = float(ta[0] if temperature0_C is None else temperature0_C)
+    vmin = model.v_min_V if v_min_V is None else v_min_V
+    vmax = model.v_max_V if v_max_V is None else v_max_V
+    vmin_f = -math.inf if vmin is None else float(vmin)
+    vmax_f = math.inf if vmax is None else float(vmax)
+    ilim = math.inf if current_limit_A is None else abs(float(current_limit_A)) / npar
+    v0 = np.zeros(nrc) if v_rc0_V is None else np.asarray(v_rc0_V, dtype=float).reshape(-1)
+    if v0.size != nrc:
+        raise DataError(f"v_rc0_V must have {nrc} values (one per RC pair), got {v0.size}")
+    p_cell = (p_pack / (ns * npar)).tolist()
+    dt_l = np.append(dt, 0.0).tolist()
+    ta_l = ta.tolist()
+    q = model.capacity_Ah * 3600.0
+    eta = model.coulombic_efficiency
+    thermal_on = bool(thermal) and not model.isothermal
+    if thermal_on:
+        rt = model.thermal_resistance_K_per_W
+        a_t = np.exp(-np.append(dt, 0.0) / (rt * model.heat_capacity_J_per_K)).tolist()
+    use_h = bool(hysteresis) and model.has_hysteresis
+    hscale = model.hysteresis_soc_scale
+    hk = 1.0 / (q * hscale) if hscale > 0 else 0.0
+
+    soc_traj = np.full(n, float(soc0))
+    temp_traj = np.full(n, T0)
+    for it in range(1, max_iterations + 1):
+        i_s, w_s = model._soc_index(soc_traj)
+        tau, R = model._dynamic(i_s, w_s, temp_traj)
+        ocv3 = model._ocv_cols(i_s, w_s, temp_traj)
+        a = np.exp(-np.append(dt, 0.0)[:, None] / tau.T) if nrc else np.empty((n, 0))
+        r0_l = R[0].tolist()
+        rk_l = R[1:].T.tolist()
+        ak_l = a.tolist()
+        mean_l = ocv3[0].tolist()
+        up_l = (ocv3[1] - ocv3[0]).tolist()
+        dn_l = (ocv3[0] - ocv3[2]).tolist()
+
+        cur = [0.0] * n
+        volt = [0.0] * n
+        soc_o = [0.0] * n
+        temp_o = [0.0] * n
+        vrc_o = [[0.0] * nrc for _ in range(n)]
+        fc = [False] * n
+        fv = [False] * n
+        fp = [False] * n
+        s = float(soc0)
+        T = T0
+        h = float(hysteresis0)
+        vk = v0.tolist()
+        for k in range(n):
+            r0 = r0_l[k]
+            if use_h:
+                e = mean_l[k] + (h * up_l[k] if h > 0 else h * dn_l[k])
+            else:
+                e = mean_l[k]
+            e -= sum(vk)
+            p = p_cell[k]
+            disc = e * e + 4.0 * r0 * p
+            if disc >= 0.0:
+                den = e + math.sqrt(disc)
+                i = 2.0 * p / den if den != 0.0 else 0.0
+            else:
+                i = -e / (2.0 * r0)
+                fp[k] = True
+            if i > ilim:
+                i = ilim
+                fc[k] = True
+            elif i < -ilim:
+                i = -ilim
+                fc[k] = True
+            lo = (vmin_f - e) / r0
+            hi = (vmax_f - e) / r0
+            if lo > 0.0:
+                lo = 0.0
+            if hi < 0.0:
+                hi = 0.0
+            if i < lo:
+                i = lo
+                fv[k] = True
+            elif i > hi:
+                i = hi
+                fv[k] = True
+            cur[k] = i
+            volt[k] = e + i * r0
+            soc_o[k] = s
+            temp_o[k] = T
+            vrc_o[k] = vk
+            d = dt_l[k]
+            heat = i * i * r0
+            rk = rk_l[k]
+            ak = ak_l[k]
+            new = []
+            for m in range(nrc):
+                heat += vk[m] * vk[m] / rk[m]
+                new.append(vk[m] * ak[m] - rk[m] * (1.0 - ak[m]) * i)
+            vk = new
+            if i > 0.0:
+                dq = eta * i * d
+                if use_h and hk:
+                    h = 1.0 + (h - 1.0) * math.exp(-dq * hk)
+                elif use_h:
+                    h = 1.0
+            else:
+                dq = i * d
+                if i < 0.0 and use_h and hk:
+                    h = -1.0 + (h + 1.0) * math.exp(dq * hk)
+                elif i < 0.0 and use_h:
+                    h = -1.0
+            s += dq / q
+            if thermal_on:
+                T = ta_l[k] + rt * heat + (T - ta_l[k] - rt * heat) * a_t[k]
+        new_soc = np.array(soc_o)
+        new_temp = np.array(temp_o)
+        converged = (float(np.max(np.abs(new_soc - soc_traj))) <= soc_tol
+                     and float(np.max(np.abs(new_temp - temp_traj))) <= temperature_tol_K)
+        soc_traj, temp_traj = new_soc, new_temp
+        if converged:
+            break
+    i_cell = np.array(cur)
+    v_cell = np.array(volt)
+    delivered = i_cell * v_cell * ns * npar
+    return PowerSimulationResult(
+        time_s=t, power_W=p_pack, delivered_power_W=delivered, unmet_power_W=p_pack - delivered,
+        pack_current_A=i_cell * npar, cell_current_A=i_cell, pack_voltage_V=v_cell * ns,
+        cell_voltage_V=v_cell, soc=soc_traj, temperature_C=temp_traj,
+        v_rc_V=np.array(vrc_o).reshape(n, nrc).T.copy(),
+        current_limited=np.array(fc), voltage_limited=np.array(fv), power_limited=np.array(fp),
+        n_series=ns, n_parallel=npar, iterations=it)
+
+
+# ---------------------------------------------------------------------------
+# frequency domain and analytic step response
+# ---------------------------------------------------------------------------
+
+def impedance(model: CellModel, frequency_Hz, soc: float, temperature_C: float = 25.0) -> np.ndarray:
+    """Small-signal impedance ``Z(f) = R0 + sum_k Rk / (1 + j 2 pi f tau_k)``, ohm.
+
+    Parameters
+    ----------
+    frequency_Hz : array
+        Frequencies, Hz.
+    soc, temperature_C : float
+        Operating point.
+
+    Returns
+    -------
+    complex ndarray, same shape as *frequency_Hz*
+    """
+    p = model.lookup(soc, temperature_C)
+    w = 2.0 * np.pi * np.asarray(frequency_Hz, dtype=float)
+    z = np.full(w.shape, float(p["r0_ohm"]), dtype=complex)
+    for k in range(1, model.n_rc + 1):
+        z = z + float(p[f"r{k}_ohm"]) / (1.0 + 1j * w * float(p[f"tau{k}_s"]))
+    return z
+
+
+def step_response(model: CellModel, t_s, soc: float, temperature_C: float = 25.0,
+                  current_A: float = -1.0, *, relative: bool = False, hysteresis: bool = True) -> np.ndarray:
+    """Analytic terminal-voltage response to a current step applied at t = 0
+    from rest, with parameters frozen at ``(soc, temperature_C)`` (SOC drift
+    during the step ignored)::
+
+        V(t) = OCV + current_A * (R0 + sum_k Rk (1 - exp(-t/tau_k)))      t >= 0
+
+    Parameters
+    ----------
+    t_s : array
+        Time after the step, s (values < 0 give the rest voltage).
+    current_A : float
+        Step current, A, > 0 charges (default a 1 A discharge).
+    relative : bool
+        Return ``V(t) - OCV`` only.
+    hysteresis : bool
+        Use the OCV branch of the step's direction.
+
+    Returns
+    -------
+    ndarray, V
+    """
+    p = model.lookup(soc, temperature_C)
+    t = np.asarray(t_s, dtype=float)
+    dv = np.full(t.shape, float(p["r0_ohm"]))
+    for k in range(1, model.n_rc + 1):
+        dv = dv + float(p[f"r{k}_ohm"]) * -np.expm1(-np.maximum(t, 0.0) / float(p[f"tau{k}_s"]))
+    dv = np.where(t >= 0, current_A * dv, 0.0)
+    if relative:
+        return dv
+    if hysteresis and model.has_hysteresis and current_A != 0:
+        ocv = float(p["ocv_charge_V"] if current_A > 0 else p["ocv_discharge_V"])
+    else:
+        ocv = float(p["ocv_V"])
+    return ocv + dv
