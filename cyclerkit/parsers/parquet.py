@@ -1,0 +1,54 @@
+"""Parquet: cyclerkit's cache format and BDF Parquet.
+
+The canonical frame is stored with its :class:`~cyclerkit.schema.RecordMetadata`
+as JSON under the schema metadata key ``cyclerkit``; re-reading it is an
+order of magnitude faster than parsing the original text.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pandas as pd
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from .._io import atomic_path
+from ..errors import ParseError
+from ..schema import PREFERRED_LABELS, REQUIRED, RecordMetadata, canonical_order
+
+META_KEY = b"cyclerkit"
+
+
+def write_parquet(df: pd.DataFrame, meta: RecordMetadata | None, path: str | Path) -> Path:
+    """Write the canonical frame and its metadata to *path* atomically."""
+    table = pa.Table.from_pandas(df, preserve_index=False)
+    md = dict(table.schema.metadata or {})
+    if meta is not None:
+        md[META_KEY] = meta.to_json().encode()
+    table = table.replace_schema_metadata(md)
+    with atomic_path(path) as tmp:
+        pq.write_table(table, tmp, compression="zstd")
+    return Path(path)
+
+
+def read_parquet(path: str | Path) -> tuple[pd.DataFrame, RecordMetadata]:
+    """Read a cyclerkit / BDF Parquet file; returns ``(DataFrame, RecordMetadata)``."""
+    path = Path(path)
+    try:
+        table = pq.read_table(path)
+    except Exception as exc:  # pyarrow raises ArrowInvalid / OSError variants
+        raise ParseError(str(path), f"cannot read Parquet file: {exc}") from exc
+    md = table.schema.metadata or {}
+    if META_KEY in md:
+        meta = RecordMetadata.from_dict(json.loads(md[META_KEY]))
+    else:
+        meta = RecordMetadata(source_path=str(path), format="bdf_parquet")
+    df = table.to_pandas()
+    inverse = {v: k for k, v in PREFERRED_LABELS.items()}
+    df = df.rename(columns={c: inverse[c] for c in df.columns if c in inverse})
+    missing = [c for c in REQUIRED if c not in df.columns]
+    if missing:
+        raise ParseError(str(path), f"Parquet file lacks the required BDF column(s) {missing}")
+    meta.extra["read_from"] = str(path)
+    return canonical_order(df), meta

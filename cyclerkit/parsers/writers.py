@@ -1,0 +1,138 @@
+"""Writers: BDF CSV and Parquet for users; Arbin CSV and Maccor text in
+their real export layouts for tests and benchmarks (a synthetic cell written
+as a cycler would write it, then parsed back)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pyarrow as pa
+import pyarrow.csv as pacsv
+
+from .._io import atomic_path
+from ..schema import PREFERRED_LABELS, RecordMetadata
+from .parquet import write_parquet  # noqa: F401  (re-export)
+
+
+def _write_table(table: pa.Table, path: Path, *, delimiter: str = ",", header_line: str | None = None,
+                 preamble: str = "", bom: bool = False, encoding: str = "utf-8") -> Path:
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            if bom:
+                fh.write(b"\xef\xbb\xbf")
+            if preamble:
+                fh.write(preamble.encode(encoding))
+            if header_line is not None:
+                fh.write((header_line + "\r\n" if "\r\n" in preamble else header_line + "\n").encode(encoding))
+            opts = pacsv.WriteOptions(include_header=header_line is None, delimiter=delimiter,
+                                      quoting_style="none")
+            pacsv.write_csv(table, fh, write_options=opts)
+    return Path(path)
+
+
+def write_bdf_csv(df: pd.DataFrame, path: str | Path, *, labels: str = "machine") -> Path:
+    """Write a BDF CSV (``.bdf.csv``) with machine names (default) or the
+    preferred labels (``Test Time / s``)."""
+    out = df.copy()
+    if "step_type" in out:
+        out["step_type"] = out["step_type"].astype(str)
+    if labels == "preferred":
+        out = out.rename(columns=PREFERRED_LABELS)
+    table = pa.Table.from_pandas(out, preserve_index=False)
+    return _write_table(table, Path(path))
+
+
+def _fmt(x: np.ndarray, decimals: int) -> pa.Array:
+    return pa.array(np.round(np.asarray(x, dtype="float64"), decimals))
+
+
+def write_arbin_csv(df: pd.DataFrame, path: str | Path, *, start_unix_s: float = 1.7e9) -> Path:
+    """Write *df* as an Arbin MITS Pro CSV export (spaced dialect, UTF-8 BOM,
+    a tab before each ``Date Time`` value, current positive on charge)."""
+    n = len(df)
+    t = df["test_time_second"].to_numpy()
+    i = df["current_ampere"].to_numpy()
+    v = df["voltage_volt"].to_numpy()
+    step = df["step_id"].to_numpy() if "step_id" in df else np.ones(n, dtype=np.int64)
+    cyc = df["cycle_count"].to_numpy() if "cycle_count" in df else np.ones(n, dtype=np.int64)
+    dt = np.diff(t, prepend=t[0])
+    q = np.cumsum(i * dt) / 3600.0
+    chg = np.cumsum(np.where(i > 0, i, 0) * dt) / 3600.0
+    dch = np.cumsum(np.where(i < 0, -i, 0) * dt) / 3600.0
+    wall = pd.to_datetime(start_unix_s + t, unit="s")
+    stamps = pa.array(("\t" + wall.strftime("%m/%d/%Y %H:%M:%S.%f").str[:-3]).to_numpy(dtype=object),
+                      type=pa.string())
+    cols = {
+        "Data Point": pa.array(np.arange(1, n + 1)),
+        "Date Time": stamps,
+        "Test Time (s)": _fmt(t, 4),
+        "Step Time (s)": _fmt(t - _step_start(t, step), 4),
+        "Cycle Index": pa.array(cyc),
+        "Step Index": pa.array(step),
+        "Current (A)": _fmt(i, 6),
+        "Voltage (V)": _fmt(v, 6),
+        "Power (W)": _fmt(i * v, 5),
+        "Charge Capacity (Ah)": _fmt(chg, 6),
+        "Discharge Capacity (Ah)": _fmt(dch, 6),
+        "Charge Energy (Wh)": _fmt(chg * 3.7, 6),
+        "Discharge Energy (Wh)": _fmt(dch * 3.7, 6),
+        "Capacity (Ah)": _fmt(q, 6),
+        "dV/dt (V/s)": _fmt(np.gradient(v, t) if n > 1 else np.zeros(n), 8),
+    }
+    for tc in ("surface_temperature_celsius", "temperature_t1_celsius"):
+        if tc in df:
+            cols["Aux_Temperature_1 (C)"] = _fmt(df[tc].to_numpy(), 4)
+            break
+    return _write_table(pa.table(cols), Path(path), bom=True)
+
+
+def _step_start(t: np.ndarray, step: np.ndarray) -> np.ndarray:
+    change = np.r_[True, step[1:] != step[:-1]]
+    idx = np.maximum.accumulate(np.where(change, np.arange(len(t)), 0))
+    return t[idx]
+
+
+def write_maccor_txt(df: pd.DataFrame, path: str | Path, *, signed: bool = False,
+                     start: str = "03/31/2023 10:00:00") -> Path:
+    """Write *df* as a Maccor MIMS text export (one-line preamble, tab
+    separated, ``Test (Sec)``, current as a MAGNITUDE with ``State`` C/D/R
+    unless *signed*)."""
+    n = len(df)
+    t = df["test_time_second"].to_numpy()
+    i = df["current_ampere"].to_numpy()
+    v = df["voltage_volt"].to_numpy()
+    step = df["step_id"].to_numpy() if "step_id" in df else np.ones(n, dtype=np.int64)
+    cyc = df["cycle_count"].to_numpy() if "cycle_count" in df else np.zeros(n, dtype=np.int64)
+    state = np.where(i > 0, "C", np.where(i < 0, "D", "R"))
+    st0 = _step_start(t, step)
+    dt = np.diff(t, prepend=t[0])
+    # Amp-hr accumulates within a step, unsigned
+    inc = np.abs(i) * dt / 3600.0
+    cum = np.cumsum(inc)
+    change = np.r_[True, step[1:] != step[:-1]]
+    base = np.maximum.accumulate(np.where(change, np.arange(n), 0))
+    amp_hr = cum - cum[base] + inc[base]
+    wall = pd.Timestamp(pd.to_datetime(start, format="%m/%d/%Y %H:%M:%S")) + pd.to_timedelta(t, unit="s")
+    cols = {
+        "Rec#": pa.array(np.arange(1, n + 1)),
+        "Cyc#": pa.array(cyc),
+        "Step": pa.array(step),
+        "Test (Sec)": _fmt(t, 4),
+        "Step (Sec)": _fmt(t - st0, 4),
+        "Amp-hr": _fmt(amp_hr, 10),
+        "Watt-hr": _fmt(amp_hr * v, 10),
+        "Amps": _fmt(i if signed else np.abs(i), 10),
+        "Volts": _fmt(v, 8),
+        "State": pa.array(state),
+        "ES": pa.array(np.where(change, 0, 1)),
+        "DPt Time": pa.array(wall.strftime("%m/%d/%Y %H:%M:%S").to_numpy(dtype=object), type=pa.string()),
+    }
+    date = start.split()[0]
+    preamble = (f"Today's Date {date}  Date of Test:\t{date}\t Filename:\tC:\\Data\\{Path(path).name} "
+                f"Procedure: synthetic.000\tComment/Barcode: cyclerkit\r\n")
+    return _write_table(pa.table(cols), Path(path), delimiter="\t", preamble=preamble,
+                        header_line="\t".join(cols))
+
+
+__all__ = ["write_bdf_csv", "write_parquet", "write_arbin_csv", "write_maccor_txt"]
