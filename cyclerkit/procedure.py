@@ -1,0 +1,436 @@
+"""Test-procedure synthesis: from a simulated current profile to a simplified
+constant-current pulse procedure a cycler can run (paper Fig. 16), and the
+full-resolution profile resampled to a chosen step.
+
+Algorithm (:func:`synthesize_procedure`)
+---------------------------------------
+1. Classify the profile's intervals into standing / accelerating / cruising
+   / decelerating (:mod:`cyclerkit.phases`) and split each moving phase into
+   its discharge (I < 0) and charge (I > 0) part: the *groups*.  A group
+   shorter than ``min_pulse_s`` is merged into the longest group of the same
+   sign.  Standing becomes a rest (``standing_as_rest``, its small
+   accessory charge is moved onto the discharge levels by step 4) or one CC
+   level.
+2. Each group of duration T is cut into ``n = min(levels_per_group,
+   floor(T / (blocks * min_pulse_s)))`` time-quantile slices of equal
+   duration (currents sorted by magnitude); each slice becomes one CC level
+   at its mean current, so charge per group is exact.
+3. The levels are laid out as ``blocks`` identical "micro-trips"
+   (rest -> accelerating -> cruising -> decelerating), every duration an
+   integer multiple of ``time_step_s`` and at least ``min_pulse_s``; the rest
+   step absorbs the rounding so the total duration equals the profile's.
+4. Per direction (discharge, charge) the levels get an affine correction
+   I' = a + b I that restores the profile's charge (Ah) and mean-square
+   current of that direction exactly; hence the total charge throughput, the
+   charge/discharge split and the RMS current match by construction unless a
+   level would change sign (then it is clipped and the error shows).
+5. The matching errors against the full profile are computed from the final
+   steps and compared with the stated tolerances.
+
+Signs: cyclerkit's, current > 0 CHARGES the cell; every step states its
+direction in words too.
+
+References
+----------
+METHOD.md section 6 (paper Fig. 16, tau = 1 / bandwidth = 25 s).
+"""
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from ._io import atomic_path
+from .errors import ConfigError, DataError
+from .phases import (ACCELERATING, CRUISING, DECELERATING, PHASE_NAMES, STANDING, PhaseThresholds,
+                     classify, current_statistics, trace_from_profile)
+
+PROCEDURE_FORMAT = "cyclerkit.procedure/1"
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    """Matching tolerances of the simplified procedure against the profile.
+
+    ``throughput_rel`` and ``rms_rel`` are relative (0.01 = 1 %);
+    ``split_abs`` is the absolute error of the charge fraction of the
+    throughput; ``duration_rel`` of the total duration.
+    """
+
+    throughput_rel: float = 0.01
+    rms_rel: float = 0.02
+    split_abs: float = 0.01
+    duration_rel: float = 0.001
+
+
+@dataclass(frozen=True)
+class Step:
+    """One step of a procedure.
+
+    ``current_A`` uses the cyclerkit sign (> 0 charge); ``mode`` is
+    ``"rest"`` or ``"current"``.
+    """
+
+    mode: str
+    current_A: float
+    duration_s: float
+    phase: str = ""
+
+    @property
+    def direction(self) -> str:
+        if self.mode == "rest" or self.current_A == 0:
+            return "rest"
+        return "charge" if self.current_A > 0 else "discharge"
+
+
+@dataclass
+class Procedure:
+    """A synthesised procedure and its matching report."""
+
+    steps: list[Step]
+    matching: dict[str, Any]
+    min_pulse_s: float
+    min_pulse_source: str
+    scale: dict[str, Any] = field(default_factory=dict)
+    safety: dict[str, Any] = field(default_factory=dict)
+    source: dict[str, Any] = field(default_factory=dict)
+
+    def to_frame(self, time_step_s: float = 1.0) -> pd.DataFrame:
+        """The procedure as a zero-order-hold current profile (``time_s``,
+        ``duration_s``, ``current_A``) on a uniform grid of *time_step_s*."""
+        cur = np.concatenate([np.full(int(round(s.duration_s / time_step_s)), s.current_A)
+                              for s in self.steps])
+        t = time_step_s * np.arange(cur.size)
+        return pd.DataFrame({"time_s": t, "duration_s": np.full(cur.size, time_step_s), "current_A": cur})
+
+    def to_dict(self) -> dict[str, Any]:
+        steps = []
+        t0 = 0.0
+        for k, s in enumerate(self.steps, start=1):
+            end: dict[str, Any] = {"time_s": s.duration_s}
+            for key in ("voltage_min_V", "voltage_max_V"):
+                if self.safety.get(key) is not None:
+                    end[key] = self.safety[key]
+            steps.append({
+                "index": k, "mode": s.mode, "value": round(float(s.current_A), 6), "unit": "A",
+                "direction": s.direction, "duration_s": s.duration_s, "start_s": t0,
+                "phase": s.phase, "end_conditions": end,
+                "c_rate": (round(abs(s.current_A) / self.scale["capacity_Ah"], 5)
+                           if self.scale.get("capacity_Ah") else None),
+            })
+            t0 += s.duration_s
+        return {
+            "format": PROCEDURE_FORMAT,
+            "sign_convention": "value > 0 CHARGES the cell (cyclerkit/BDF sign); direction states it in words",
+            "min_pulse_s": self.min_pulse_s, "min_pulse_source": self.min_pulse_source,
+            "scale": self.scale, "safety": self.safety,
+            "end_condition_semantics": ("a step ends when time_s has elapsed; voltage_min_V / voltage_max_V "
+                                        "are safety end conditions that stop the step early"),
+            "total_duration_s": t0, "n_steps": len(steps), "steps": steps,
+            "matching": self.matching, "source": self.source,
+        }
+
+    def write(self, path: str | Path) -> Path:
+        """Write ``procedure.json`` atomically."""
+        path = Path(path)
+        with atomic_path(path) as tmp:
+            tmp.write_text(json.dumps(self.to_dict(), indent=2, allow_nan=False) + "\n")
+        return path
+
+
+def min_pulse_from_parameters(parameters: str | Path | dict) -> tuple[float, str]:
+    """tau = 1 / bandwidth from a ``parameters.json`` (median over the finite
+    bandwidth_Hz entries of all tables; METHOD.md section 4).
+
+    Raises
+    ------
+    DataError
+        No finite positive ``bandwidth_Hz`` in the file.
+    """
+    doc = parameters
+    name = "<dict>"
+    if not isinstance(parameters, dict):
+        name = str(parameters)
+        doc = json.loads(Path(parameters).read_text())
+    vals = []
+    for tab in doc.get("tables", []):
+        for b in tab.get("bandwidth_Hz", []) or []:
+            if b is not None and math.isfinite(float(b)) and float(b) > 0:
+                vals.append(float(b))
+    if not vals:
+        raise DataError(f"{name}: no finite bandwidth_Hz in tables[]; give --min-pulse-s instead")
+    bw = float(np.median(vals))
+    return 1.0 / bw, f"1/median(bandwidth_Hz) = 1/{bw:.4g} Hz from {name} ({len(vals)} values)"
+
+
+def _quantile_levels(i: np.ndarray, d: np.ndarray, n: int) -> np.ndarray:
+    """Mean current of *n* equal-duration slices of the time-weighted
+    distribution of *i* (sorted by magnitude)."""
+    order = np.argsort(np.abs(i), kind="stable")
+    i, d = i[order], d[order]
+    cum = np.concatenate([[0.0], np.cumsum(d)])
+    total = cum[-1]
+    q_cum = np.concatenate([[0.0], np.cumsum(i * d)])
+    edges = np.linspace(0.0, total, n + 1)
+    # charge integral of the sorted step function up to each edge
+    k = np.clip(np.searchsorted(cum, edges, side="right") - 1, 0, i.size - 1)
+    q_at = q_cum[k] + (edges - cum[k]) * i[k]
+    return np.diff(q_at) / np.diff(edges)
+
+
+def _affine_match(levels: np.ndarray, durs: np.ndarray, q_target: float, m_target: float) -> np.ndarray:
+    """I' = a + b I with sum(t I') = q_target and sum(t I'^2) = m_target."""
+    tot = durs.sum()
+    if tot <= 0 or levels.size == 0:
+        return levels
+    mean_t = q_target / tot
+    var_t = m_target / tot - mean_t**2
+    m1 = np.sum(durs * levels) / tot
+    var = np.sum(durs * (levels - m1) ** 2) / tot
+    if var <= 1e-15 or var_t <= 0:
+        return np.full_like(levels, mean_t)
+    b = math.sqrt(var_t / var)
+    return mean_t + b * (levels - m1)
+
+
+def synthesize_procedure(time_s: np.ndarray, duration_s: np.ndarray, current_A: np.ndarray,
+                         phase: np.ndarray, *, min_pulse_s: float = 25.0,
+                         min_pulse_source: str = "parameter", levels_per_group: int = 2,
+                         blocks: int | None = None, max_blocks: int = 4, time_step_s: float = 1.0,
+                         standing_as_rest: bool = True, tolerances: Tolerances = Tolerances(),
+                         safety: dict[str, Any] | None = None,
+                         scale: dict[str, Any] | None = None) -> Procedure:
+    """Simplified CC pulse procedure matching the profile (see module docstring).
+
+    Parameters
+    ----------
+    time_s, duration_s, current_A
+        Per-interval profile (ZOH), current > 0 charging.
+    phase
+        Phase code per interval (:func:`cyclerkit.phases.classify`, forward).
+    min_pulse_s
+        Minimum duration of every level, s (tau; 25 s in the paper).
+    levels_per_group
+        Maximum CC levels per phase x direction group.
+    blocks
+        Number of repeated micro-trips; default: as many as fit (every level
+        still >= min_pulse_s), at most *max_blocks*.
+    time_step_s
+        Duration resolution of the steps, s.
+    standing_as_rest
+        Standing phase as a rest step (its charge moved onto the driving
+        discharge levels) instead of a CC level.
+    """
+    i = np.asarray(current_A, float)
+    d = np.asarray(duration_s, float)
+    ph = np.asarray(phase)
+    if not (i.shape == d.shape == ph.shape) or i.size == 0:
+        raise DataError("profile arrays (duration, current, phase) must be non-empty and equal length")
+    if not min_pulse_s > 0:
+        raise ConfigError(f"min_pulse_s must be > 0, got {min_pulse_s}")
+    if levels_per_group < 1:
+        raise ConfigError("levels_per_group must be >= 1")
+    total = float(d.sum())
+    if total < min_pulse_s:
+        raise DataError(f"profile ({total:g} s) is shorter than one minimum pulse ({min_pulse_s:g} s)")
+    tau = float(math.ceil(min_pulse_s / time_step_s - 1e-9) * time_step_s)
+
+    # 1. groups: (phase, sign) -> indices
+    groups: dict[tuple[int, int], np.ndarray] = {}
+    for code in (ACCELERATING, CRUISING, DECELERATING):
+        for sgn in (-1, 1):
+            m = (ph == code) & (np.sign(i) == sgn)
+            if m.any():
+                groups[(code, sgn)] = m
+    stand = ph == STANDING
+    zero_moving = (ph != STANDING) & (i == 0)
+    rest_mask = stand | zero_moving if standing_as_rest else zero_moving
+    if not standing_as_rest and stand.any():
+        groups[(STANDING, int(np.sign(np.sum(i[stand] * d[stand])) or -1))] = stand
+    # merge too-short groups into the longest group of the same sign
+    for sgn in (-1, 1):
+        keys = sorted((k for k in groups if k[1] == sgn), key=lambda k: -d[groups[k]].sum())
+        for k in keys[1:]:
+            if d[groups[k]].sum() < tau and keys[0] in groups:
+                groups[keys[0]] = groups[keys[0]] | groups.pop(k)
+    # a whole direction shorter than tau cannot be represented: it becomes rest
+    for sgn in (-1, 1):
+        ks = [k for k in groups if k[1] == sgn]
+        if ks and sum(d[groups[k]].sum() for k in ks) < tau:
+            for k in ks:
+                rest_mask = rest_mask | groups.pop(k)
+
+    # 2./3. levels and blocks
+    gdur = {k: float(d[m].sum()) for k, m in groups.items()}
+    if blocks is None:
+        shortest = min(gdur.values()) if gdur else total
+        blocks = int(max(1, min(max_blocks, math.floor(shortest / tau))))
+    blocks = max(1, int(blocks))
+    plan: list[tuple[int, int, float, float]] = []  # (phase, sign, level, duration per block)
+    for k in sorted(groups, key=lambda k: (k[0], k[1] if k[0] != DECELERATING else -k[1])):
+        m = groups[k]
+        per_block = gdur[k] / blocks
+        n = int(max(1, min(levels_per_group, math.floor(per_block / tau + 1e-9))))
+        lv = _quantile_levels(i[m], d[m], n)
+        # descending magnitude within the phase (a driver's hard then soft push)
+        for level in sorted(lv, key=lambda x: -abs(x)):
+            plan.append((k[0], k[1], float(level), per_block / n))
+    rest_total = float(d[rest_mask].sum())
+    # durations on the time grid, >= tau; rest absorbs the rounding
+    steps_dur = [max(tau, round(pd_ / time_step_s) * time_step_s) for *_, pd_ in plan]
+    drive_total = blocks * sum(steps_dur)
+    rest_per_block_total = total - drive_total
+    if rest_per_block_total < 0:
+        # rounding up to tau made the driving part too long: drop one block
+        if blocks > 1:
+            return synthesize_procedure(time_s, duration_s, current_A, phase, min_pulse_s=min_pulse_s,
+                                        min_pulse_source=min_pulse_source,
+                                        levels_per_group=levels_per_group, blocks=blocks - 1,
+                                        time_step_s=time_step_s, standing_as_rest=standing_as_rest,
+                                        tolerances=tolerances, safety=safety, scale=scale)
+        rest_per_block_total = 0.0
+    rest_steps = _split_rest(rest_per_block_total, blocks, tau, time_step_s)
+    del rest_total
+
+    # 4. affine correction per direction on the whole sequence
+    levels = np.array([p[2] for p in plan] * blocks, float)
+    durs = np.array(steps_dur * blocks, float)
+    for sgn in (-1, 1):
+        m = np.sign(levels) == sgn
+        if not m.any():
+            continue
+        sel = np.sign(i) == sgn
+        q_t = float(np.sum(i[sel] * d[sel]))
+        m_t = float(np.sum(i[sel] ** 2 * d[sel]))
+        new = _affine_match(levels[m], durs[m], q_t, m_t)
+        # never let a level cross zero (that would change the direction split)
+        levels[m] = np.where(np.sign(new) == sgn, new, sgn * 1e-3 * np.max(np.abs(new)))
+    steps: list[Step] = []
+    npb = len(plan)
+    for b in range(blocks):
+        if rest_steps[b] > 0:
+            steps.append(Step("rest", 0.0, rest_steps[b], "standing"))
+        for j, (code, _sgn, _lv, _d) in enumerate(plan):
+            steps.append(Step("current", float(levels[b * npb + j]), float(steps_dur[j]), PHASE_NAMES[code]))
+    steps = _merge_equal(steps)
+    matching = match_report(i, d, steps, tolerances)
+    matching["blocks"] = blocks
+    matching["levels_per_group"] = levels_per_group
+    return Procedure(steps, matching, tau, min_pulse_source, scale or {}, safety or {}, {})
+
+
+def _split_rest(total: float, blocks: int, tau: float, step: float) -> list[float]:
+    """Spread *total* rest seconds over *blocks* rests on the time grid, each
+    >= tau where possible (otherwise fewer, longer rests)."""
+    if total <= 0:
+        return [0.0] * blocks
+    n = int(max(1, min(blocks, math.floor(total / tau)))) if total >= tau else 1
+    base = math.floor(total / n / step) * step
+    out = [base] * n
+    out[0] += total - base * n  # remainder keeps the total exact
+    return out + [0.0] * (blocks - n)
+
+
+def _merge_equal(steps: list[Step]) -> list[Step]:
+    out: list[Step] = []
+    for s in steps:
+        if out and out[-1].mode == s.mode and math.isclose(out[-1].current_A, s.current_A, abs_tol=1e-12):
+            prev = out.pop()
+            s = Step(s.mode, s.current_A, prev.duration_s + s.duration_s, prev.phase)
+        out.append(s)
+    return out
+
+
+def match_report(current_A: np.ndarray, duration_s: np.ndarray, steps: list[Step],
+                 tolerances: Tolerances = Tolerances()) -> dict[str, Any]:
+    """Compare a procedure with the profile it replaces (relative errors are
+    (procedure - profile) / profile)."""
+    ref = current_statistics(current_A, duration_s)
+    si = np.array([s.current_A for s in steps], float)
+    sd = np.array([s.duration_s for s in steps], float)
+    got = current_statistics(si, sd)
+
+    def rel(a: float, b: float) -> float:
+        return (a - b) / b if b else (0.0 if a == b else math.inf)
+
+    split_ref = ref["charge_Ah"] / ref["charge_throughput_Ah"] if ref["charge_throughput_Ah"] else 0.0
+    split_got = got["charge_Ah"] / got["charge_throughput_Ah"] if got["charge_throughput_Ah"] else 0.0
+    dur_ref = float(np.sum(duration_s))
+    errors = {
+        "charge_throughput_rel": rel(got["charge_throughput_Ah"], ref["charge_throughput_Ah"]),
+        "rms_current_rel": rel(got["rms_current_A"], ref["rms_current_A"]),
+        "charge_fraction_abs": split_got - split_ref,
+        "charge_Ah_rel": rel(got["charge_Ah"], ref["charge_Ah"]),
+        "discharge_Ah_rel": rel(got["discharge_Ah"], ref["discharge_Ah"]),
+        "net_charge_Ah_abs": got["net_charge_Ah"] - ref["net_charge_Ah"],
+        "duration_rel": rel(float(sd.sum()), dur_ref),
+        "peak_discharge_rel": rel(got["peak_discharge_current_A"], ref["peak_discharge_current_A"]),
+        "peak_charge_rel": rel(got["peak_charge_current_A"], ref["peak_charge_current_A"]),
+    }
+    tol = asdict(tolerances)
+    checks = {
+        "charge_throughput": abs(errors["charge_throughput_rel"]) <= tolerances.throughput_rel,
+        "rms_current": abs(errors["rms_current_rel"]) <= tolerances.rms_rel,
+        "charge_fraction": abs(errors["charge_fraction_abs"]) <= tolerances.split_abs,
+        "duration": abs(errors["duration_rel"]) <= tolerances.duration_rel,
+    }
+    keep = ("rms_current_A", "charge_throughput_Ah", "charge_Ah", "discharge_Ah", "net_charge_Ah",
+            "peak_charge_current_A", "peak_discharge_current_A", "charging_s", "discharging_s")
+    return {
+        "profile": {k: ref[k] for k in keep} | {"duration_s": dur_ref, "charge_fraction": split_ref},
+        "procedure": {k: got[k] for k in keep} | {"duration_s": float(sd.sum()), "charge_fraction": split_got},
+        "errors": errors, "tolerances": tol, "checks": checks,
+        "within_tolerance": bool(all(checks.values())),
+        "note": ("peak currents are not matched by design: the procedure holds every level >= min_pulse_s, "
+                 "so short peaks are averaged"),
+    }
+
+
+def resample_profile(time_s: np.ndarray, duration_s: np.ndarray, current_A: np.ndarray,
+                     step_s: float) -> pd.DataFrame:
+    """Zero-order-hold profile resampled to a uniform *step_s*, conserving
+    charge exactly: each new step holds the mean current of the time it covers.
+
+    Returns a DataFrame ``time_s``, ``duration_s``, ``current_A`` (> 0 charging);
+    the last step may be shorter so the total duration is unchanged.
+    """
+    if not step_s > 0:
+        raise ConfigError(f"resample step must be > 0 s, got {step_s}")
+    t = np.asarray(time_s, float)
+    d = np.asarray(duration_s, float)
+    i = np.asarray(current_A, float)
+    t0 = t[0]
+    edges_src = np.append(t, t[-1] + d[-1]) - t0
+    q = np.concatenate([[0.0], np.cumsum(i * d)])
+    total = edges_src[-1]
+    n = int(math.ceil(total / step_s - 1e-9))
+    edges = np.minimum(step_s * np.arange(n + 1), total)
+    q_at = np.interp(edges, edges_src, q)  # charge is piecewise linear in time under ZOH
+    dur = np.diff(edges)
+    return pd.DataFrame({"time_s": t0 + edges[:-1], "duration_s": dur, "current_A": np.diff(q_at) / dur})
+
+
+def procedure_from_profile(profile: pd.DataFrame, *, current_column: str = "cell_current_A",
+                           thresholds: PhaseThresholds = PhaseThresholds(), scale_factor: float = 1.0,
+                           **kwargs: Any) -> Procedure:
+    """:func:`synthesize_procedure` on a profile produced by
+    :func:`cyclerkit.vehicle.simulate_drive` (or ``profile.parquet``), after
+    multiplying the chosen current column by *scale_factor* (C-rate scaling
+    to another cell)."""
+    if current_column not in profile:
+        raise DataError(f"profile has no column {current_column!r} (columns: {', '.join(profile.columns)})")
+    if thresholds.difference != "forward":
+        raise ConfigError("procedure synthesis needs per-interval phases (difference='forward')")
+    t, v = trace_from_profile(profile)
+    phase, _ = classify(t, v, thresholds)
+    cur = profile[current_column].to_numpy(float) * scale_factor
+    proc = synthesize_procedure(profile["time_s"].to_numpy(float), profile["duration_s"].to_numpy(float),
+                                cur, phase, **kwargs)
+    proc.source.update({"current_column": current_column, "scale_factor": scale_factor,
+                        "thresholds": thresholds.describe()})
+    return proc
