@@ -179,7 +179,7 @@ def read(path: str | Path, format: str | None = None, *, tz: str = "UTC",
     """
     p = Path(path)
     if column_map is not None or format == "generic_csv":
-        return generic.read_generic_csv(p, column_map or {}, tz=tz)
+        return generic.read_generic_csv(p, column_map or {}, tz=tz, sheet=sheet)
     if format is not None:
         if format in TEXT_LAYOUTS:
             if not p.exists():

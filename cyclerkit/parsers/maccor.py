@@ -39,7 +39,7 @@ _META = {
     "cell_id": (r"Comment/Barcode:[ \t]*(?P<v>[^\t\n]+)", r"^Name:[ \t]*(?P<v>[^\t\n]+)",
                 r"Filename:[ \t]*(?P<v>[^\t\n]+?)(?:[ \t]+Procedure:|\t|$)"),
     "procedure": (r"Procedure:?[ \t]*(?P<v>[^\t\n]+?)(?:\tComment|\t|$)",),
-    "software_version": (r"^Tester[:\t ]+(?P<v>[^\t\n]+)",),
+    "tester": (r"^Tester[:\t ]+(?P<v>[^\t\n]+)",),
 }
 
 MACCOR_TXT = Layout(
