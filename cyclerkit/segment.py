@@ -15,7 +15,7 @@ Classification rules (``kind``)
 -------------------------------
 ``rest``
     mean ``|current|`` below the rest threshold (``rest_current_A``; default
-    ``max(0.5 % of the largest |current|, 3 x the current resolution)``).
+    ``max(0.5 % of the largest |current|, min(3 x the current resolution, 2 %))``).
 ``cv_charge`` / ``cv_discharge``
     the current decays to below 70 % of its peak while the voltage is nearly
     constant (standard deviation below ``max(3 mV, 0.1 %)`` over the rows where
@@ -266,8 +266,12 @@ def segment_steps(df: pd.DataFrame, *, rest_current_A: float | None = None,
     finite_i = np.where(np.isfinite(i), i, 0.0)
     max_abs = float(np.max(np.abs(finite_i))) if n else 0.0
     res = current_resolution_A(finite_i)
-    rest_tol = cfg.rest_current_A if cfg.rest_current_A is not None else max(0.005 * max_abs, 3 * res, 1e-9)
-    step_tol = max(cfg.step_tol_fraction * (float(finite_i.max() - finite_i.min())), 5 * res, 1e-9)
+    # the resolution term matters only when it is small (a current logged in few distinct levels
+    # makes the "resolution" the spacing of those levels)
+    rest_tol = cfg.rest_current_A if cfg.rest_current_A is not None else \
+        max(0.005 * max_abs, min(3 * res, 0.02 * max_abs), 1e-9)
+    i_range = float(finite_i.max() - finite_i.min())
+    step_tol = max(cfg.step_tol_fraction * i_range, min(5 * res, 0.1 * i_range), 1e-9)
 
     dq, gaps, _src = interval_charge_Ah(df, gap_factor=cfg.gap_factor, gap_min_s=cfg.gap_min_s)
     charge_span = float(np.ptp(np.concatenate(([0.0], np.cumsum(dq))))) if n > 1 else 0.0

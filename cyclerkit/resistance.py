@@ -1,0 +1,150 @@
+"""Ohmic resistance R0 from the voltage step at each current edge.
+
+R0 = dV / dI over the edge, with current > 0 charging the cell, so that a
+healthy cell gives R0 > 0 for both directions and both edges (a discharge
+pulse switched on: dI < 0 and dV < 0).  The samples used are:
+
+* before the edge: the last sample of the rest (edge 'on') or of the loaded
+  step (edge 'off');
+* after the edge: the first sample whose current has moved by more than half
+  of the step (Panasonic ramps over ~0.3 s; LG M50 logs a sample with I = 0
+  but the voltage already loaded).
+
+Misaligned logging is detected from the voltage: if the "before" sample has
+already moved by more than half of the edge's voltage step, the sample before
+it is used instead; if the "after" sample has moved by less than a third of the
+step (current logged, voltage not yet), the next sample is used.  The time
+between the two samples is reported as ``sample_delay_s``: R0 measured with a
+delay includes the part of the fast RC that charged in that time (METHOD.md
+section 3).  Only edges between a rest and a constant-current step (CC or
+pulse) are used; CV and dynamic steps have no clean edge.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pandas as pd
+
+from .errors import DataError
+
+_LOAD = ("cc_charge", "cc_discharge", "pulse_charge", "pulse_discharge")
+
+
+def _edge(t: np.ndarray, v: np.ndarray, i: np.ndarray, pre: int, post_lo: int, post_hi: int,
+          i_from: float, i_to: float, lo_limit: int) -> tuple[int, int] | None:
+    """Pick the (before, after) sample indices of one edge."""
+    half = 0.5 * abs(i_to - i_from)
+    seg = i[post_lo:post_hi]
+    moved = np.flatnonzero(np.abs(seg - i_from) > half)
+    if not len(moved):
+        return None
+    post = post_lo + int(moved[0])
+    b = pre
+    dv = v[post] - v[b]
+    # "before" already loaded (current logged late)
+    if b - 1 >= lo_limit and abs(v[b] - v[b - 1]) > 0.5 * abs(v[post] - v[b - 1]) and \
+            abs(v[post] - v[b - 1]) > 0:
+        b -= 1
+        dv = v[post] - v[b]
+    # "after" not yet moved (voltage logged late)
+    if post + 1 < post_hi and abs(dv) < abs(v[post + 1] - v[b]) / 3.0:
+        post += 1
+    return b, post
+
+
+def r0_points(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, *,
+              min_delta_current_A: float | None = None) -> pd.DataFrame:
+    """R0 at every rest/load current edge.
+
+    Parameters
+    ----------
+    df : DataFrame
+        Canonical record (current > 0 = charge).
+    steps : DataFrame
+        :func:`cyclerkit.segment.segment_steps` of *df*.
+    soc : ndarray
+        SOC per row.
+    min_delta_current_A : float, optional
+        Smallest current step used (default: 5 x the rest threshold).
+
+    Returns
+    -------
+    DataFrame
+        One row per edge: ``step`` (the loaded step), ``soc`` (before the
+        edge), ``r0_ohm``, ``direction`` ('charge'/'discharge': sign of the
+        loaded step's current), ``edge`` ('on' = rest to load, 'off' = load to
+        rest), ``delta_current_A``, ``delta_voltage_V``, ``sample_delay_s``,
+        ``current_A`` (median of the loaded step), ``t_edge_s``,
+        ``pulse_duration_s``, ``kind`` (of the loaded step), ``flag``
+        (``'long_sample_delay'`` when the edge was sampled more than 5 x later
+        than the file's median edge: that value includes RC relaxation and
+        should not be averaged into R0; else ``''``).
+
+    Raises
+    ------
+    DataError
+        If there is no edge between a rest and a constant-current step.
+    """
+    t = df["test_time_second"].to_numpy(dtype=float)
+    v = df["voltage_volt"].to_numpy(dtype=float)
+    i = np.nan_to_num(df["current_ampere"].to_numpy(dtype=float))
+    kinds = steps["kind"].to_numpy().astype(str)
+    starts = steps["start_row"].to_numpy()
+    stops = steps["stop_row"].to_numpy()
+    gap = steps["gap_before"].to_numpy() if "gap_before" in steps.columns else np.zeros(len(steps), bool)
+    med = steps["current_median_A"].to_numpy(dtype=float) if "current_median_A" in steps.columns \
+        else steps["current_mean_A"].to_numpy(dtype=float)
+    thr = min_delta_current_A if min_delta_current_A is not None else \
+        5.0 * float(steps.attrs.get("rest_current_A", 0.0))
+    rows = []
+    for k in range(len(steps) - 1):
+        a, b = kinds[k], kinds[k + 1]
+        if gap[k + 1]:
+            continue
+        if a == "rest" and b in _LOAD:
+            load, edge = k + 1, "on"
+            i_from, i_to = float(np.median(i[max(stops[k] - 3, starts[k]):stops[k]])), med[k + 1]
+            pre, lo_lim = stops[k] - 1, starts[k]
+            post_lo, post_hi = starts[k + 1], stops[k + 1]
+        elif a in _LOAD and b == "rest":
+            load, edge = k, "off"
+            i_from, i_to = med[k], float(np.median(i[starts[k + 1]:min(starts[k + 1] + 3, stops[k + 1])]))
+            pre, lo_lim = stops[k] - 1, starts[k]
+            # last sample still carrying the load current
+            tail = np.flatnonzero(np.abs(i[starts[k]:stops[k]] - i_from) <= 0.5 * abs(i_to - i_from))
+            if len(tail):
+                pre = starts[k] + int(tail[-1])
+            post_lo, post_hi = starts[k + 1], stops[k + 1]
+        else:
+            continue
+        if abs(i_to - i_from) < max(thr, 1e-9):
+            continue
+        picked = _edge(t, v, i, int(pre), int(post_lo), int(post_hi), i_from, i_to, int(lo_lim))
+        if picked is None:
+            continue
+        p0, p1 = picked
+        di = i[p1] - i[p0]
+        dv = v[p1] - v[p0]
+        if abs(di) < 1e-12:
+            continue
+        rows.append({
+            "step": int(steps["step"].iloc[load]),
+            "soc": float(soc[p0]),
+            "r0_ohm": float(dv / di),
+            "direction": "charge" if med[load] > 0 else "discharge",
+            "edge": edge,
+            "delta_current_A": float(di),
+            "delta_voltage_V": float(dv),
+            "sample_delay_s": float(t[p1] - t[p0]),
+            "current_A": float(med[load]),
+            "t_edge_s": float(t[p0]),
+            "pulse_duration_s": float(steps["duration_s"].iloc[load]),
+            "kind": kinds[load],
+        })
+    if not rows:
+        raise DataError("no current edge between a rest and a constant-current step (CC or pulse) was found: "
+                        "R0 needs current steps from/to rest")
+    out = pd.DataFrame(rows)
+    # an edge sampled much later than the file's typical edge includes RC relaxation, not just R0
+    typical = float(np.median(out["sample_delay_s"]))
+    out["flag"] = np.where(out["sample_delay_s"] > max(5.0 * typical, typical + 1.0), "long_sample_delay", "")
+    return out
