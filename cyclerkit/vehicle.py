@@ -687,3 +687,72 @@ def energy_balance(profile: pd.DataFrame) -> dict[str, float]:
         "pack_charge_Ah": float(np.sum(np.maximum(i, 0) * d) / 3600.0),
         "distance_km": float(np.sum(vav * d) / 1000.0),
     }
+
+
+# --------------------------------------------------------------------------- files
+PROFILE_META_KEY = b"cyclerkit"
+
+
+def profile_metadata(result: DriveResult, *, cell_source: str = "") -> dict[str, Any]:
+    """What a later step (``cyclerkit procedure``) needs to know about the
+    profile: pack layout, cell capacity and voltage limits, cycle, vehicle."""
+    pack = result.config.pack
+    return {
+        "kind": "vehicle_profile", "format": 1,
+        "sign_convention": "battery power and current > 0 CHARGE",
+        "hold": "zero-order hold: each row holds from time_s for duration_s",
+        "n_series": pack.n_series, "n_parallel": pack.n_parallel,
+        "cell_capacity_Ah": result.cell_capacity_Ah,
+        "cycle": result.cycle.name, "cycle_source": result.cycle.source,
+        "repetitions": result.cycle.repetitions, "vehicle": result.config.name,
+        "vehicle_source": result.config.source, "cell_source": cell_source,
+        "columns": PROFILE_COLUMNS,
+    }
+
+
+def write_profile_parquet(profile: pd.DataFrame, path: str | Path, metadata: dict[str, Any]) -> Path:
+    """Write a profile as Parquet (atomically) with *metadata* as JSON in the
+    schema metadata under ``cyclerkit``."""
+    import json
+
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    from ._io import atomic_path
+
+    table = pa.Table.from_pandas(profile, preserve_index=False)
+    meta = dict(table.schema.metadata or {})
+    meta[PROFILE_META_KEY] = json.dumps(metadata, default=float).encode()
+    table = table.replace_schema_metadata(meta)
+    with atomic_path(path) as tmp:
+        pq.write_table(table, tmp)
+    return Path(path)
+
+
+def read_profile_parquet(path: str | Path) -> tuple[pd.DataFrame, dict[str, Any]]:
+    """Read a profile written by :func:`write_profile_parquet` (or any Parquet
+    with at least ``time_s``, ``duration_s`` and a current column).
+
+    Raises
+    ------
+    DataError
+        File missing/unreadable or lacking ``time_s`` / ``duration_s``.
+    """
+    import json
+
+    import pyarrow.parquet as pq
+
+    from .errors import DataError
+
+    path = Path(path)
+    try:
+        table = pq.read_table(path)
+    except (OSError, ValueError) as exc:
+        raise DataError(f"{path}: cannot read profile Parquet: {exc}") from exc
+    raw = (table.schema.metadata or {}).get(PROFILE_META_KEY)
+    meta = json.loads(raw) if raw else {}
+    df = table.to_pandas()
+    for col in ("time_s", "duration_s"):
+        if col not in df:
+            raise DataError(f"{path}: profile lacks column {col!r} (write it with cyclerkit simulate)")
+    return df, meta
