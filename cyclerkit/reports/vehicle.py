@@ -77,18 +77,22 @@ def plot_motor_map(motor: MotorMap, path: str | Path, profile: pd.DataFrame | No
     """Motoring and generating efficiency maps (inside the torque envelopes),
     the envelopes, and the simulated operating points."""
     fig, ax = plt.subplots(figsize=(8, 7))
-    s = motor.speed_rpm
-    tq = motor.torque_Nm
+    # a fine grid so the envelope edge is smooth (the map itself is bilinear)
+    s = np.linspace(motor.speed_rpm[0], motor.speed_rpm[-1], 240)
+    tq = np.linspace(0.0, motor.torque_Nm[-1], 200)
     S, T = np.meshgrid(s, tq, indexing="ij")
+    w = S * (2 * np.pi / 60)
     levels = [0.5, 0.6, 0.7, 0.75, 0.8, 0.85, 0.88, 0.9, 0.92, 0.94, 0.96]
-    em = np.where(T <= motor.max_torque_Nm[:, None] + 1e-9, motor.efficiency_motoring, np.nan)
-    eg = np.where(T <= motor.max_generating_torque_Nm[:, None] + 1e-9, motor.efficiency_generating, np.nan)
+    tmax = motor.max_torque(w[:, 0])[:, None]
+    tgen = motor.max_generating_torque(w[:, 0])[:, None]
+    em = np.where(T <= tmax + 1e-9, motor.efficiency(w, T), np.nan)
+    eg = np.where(T <= tgen + 1e-9, motor.efficiency(w, -T), np.nan)
     cs = ax.contourf(S, T, em, levels=levels, cmap="viridis", extend="both")
     ax.contourf(S, -T, eg, levels=levels, cmap="viridis", extend="both")
     ax.contour(S, T, em, levels=levels, colors="k", linewidths=0.3)
     ax.contour(S, -T, eg, levels=levels, colors="k", linewidths=0.3)
-    ax.plot(s, motor.max_torque_Nm, "k-", lw=1.5, label="max motoring torque")
-    ax.plot(s, -motor.max_generating_torque_Nm, "k--", lw=1.5, label="max generating torque")
+    ax.plot(motor.speed_rpm, motor.max_torque_Nm, "k-", lw=1.5, label="max motoring torque")
+    ax.plot(motor.speed_rpm, -motor.max_generating_torque_Nm, "k--", lw=1.5, label="max generating torque")
     if profile is not None:
         ax.plot(profile["motor_speed_rpm"], profile["motor_torque_Nm"], ".", ms=2, color="r",
                 alpha=0.6, label="operating points")
