@@ -1,4 +1,246 @@
-"""neware exports (layouts being written)."""
+"""Neware BTS exports.
+
+Layouts
+-------
+``neware_csv`` (:data:`NEWARE_RECORD`)
+    The flat record export, one row per data point: ``DataPoint, Cycle
+    Index, Step Index, Step Number, Step Type, Time, Total Time,
+    Current(A), Voltage(V), Capacity(Ah), Energy(Wh), Date, Power(W),
+    T1(℃) ...``.  The same header is the ``record`` sheet of the Neware XLSX
+    workbook; :data:`NEWARE_RECORD` is the layout the Excel reader applies to
+    that sheet.  Units follow the user's export settings (``Current(mA)``,
+    ``Capacity(mAh)``); ``Total Time`` / ``Cumulative Time`` are ``HH:MM:SS``
+    strings whose hours exceed 24 (``130:57:00``); ``Time`` is the step time.
+``neware_regular_csv`` (:data:`NEWARE_REGULAR`)
+    The hierarchical "regular" export: three header rows (cycle, step,
+    record), the level of each row told by its leading empty fields
+    (``,,`` record, ``,`` step, a number for a cycle row; the first step row
+    of a cycle is appended to the cycle row).  Record rows carry no step or
+    cycle number: they are taken from the enclosing step and cycle rows and
+    joined on ``DataPoint``.
+
+Sign: Neware writes signed current (negative on discharge); ``Step Type``
+(``Rest``, ``CC Chg``, ``CC DChg``, ``CCCV Chg``, ``CV DChg``, ``CC_DChg``,
+...) decides where the two disagree, and gives the canonical ``step_type``
+(``REST``, ``CC_CHG``, ``CC_DCH``, ``CV_CHG``, ``CCCV_CHG`` ...).
+``Step Index`` is the program step (repeats in loops) -> ``step_id``;
+``Step Number`` is Neware's running step counter, which ``step_count``
+reproduces.  ``Capacity`` / ``Energy`` restart at every step and are
+unsigned -> ``step_cumulative_*``.
+
+References
+----------
+cycler_formats.md §8 "Neware"; cellpy ``neware_txt`` loader; PyProBE issue
+#139 (record-sheet headers).
+"""
 from __future__ import annotations
 
-LAYOUTS = ()
+import dataclasses
+import re
+
+import numpy as np
+import pandas as pd
+
+from ..schema import RecordMetadata
+from ._layout import Column, Layout, StateSign, with_unit
+from ._record import SourceColumn
+
+_MODES = r"(?:CC|CV|CCCV|CC-CV|CP|CPCV|CR|CCD|Pulse)?[ _-]?"
+
+NEWARE_STATES = StateSign(
+    charge=(rf"{_MODES}Chg", rf"{_MODES}Charge", r"恒流充电", r"恒压充电", r"恒流恒压充电", r"恒功率充电"),
+    discharge=(rf"{_MODES}D[ _-]?Chg", rf"{_MODES}Discharge", r"恒流放电", r"恒压放电", r"恒流恒压放电",
+               r"恒功率放电"),
+    rest=(r"Rest", r"Pause", r"搁置", r"静置"),
+)
+
+DATETIME_FORMATS = ("%Y-%m-%d %H:%M:%S", "%Y-%m-%d %H:%M:%S.%f", "%Y/%m/%d %H:%M:%S", "%Y/%m/%d %H:%M:%S.%f",
+                    "%m/%d/%Y %H:%M:%S", "%d.%m.%Y %H:%M:%S")
+
+_RECORD_COLUMNS = (
+    Column("test_time_second", (with_unit(r"(?:Total|Cumulative|Test) ?Time", unit_required=True),), "time",
+           required=True),
+    Column("test_time_second", (r"(?:Total|Cumulative|Test) ?Time", r"总时间"), kind="duration", required=True),
+    Column("current_ampere", (with_unit("Current"), with_unit("电流")), "current", unit="A", required=True),
+    Column("voltage_volt", (with_unit("Voltage"), with_unit("电压")), "voltage", unit="V", required=True),
+    Column("_state", (r"Step ?Type", r"Status", r"工步类型"), kind="str", required=True),
+    Column("record_index", (r"Data ?Point", r"Record ?(?:ID|Index)", r"数据序号"), kind="int"),
+    Column("cycle_count", (r"Cycle ?(?:Index|ID)", r"循环号"), kind="int"),
+    Column("step_id", (r"Step ?(?:Index|ID)", r"Steps", r"工步号"), kind="int"),
+    Column("step_time_second", (with_unit(r"(?:Step )?Time", unit_required=True),), "time"),
+    Column("step_time_second", (r"Step ?Time", r"Time", r"时间"), kind="duration"),
+    Column("step_cumulative_capacity_ah", (with_unit("Capacity"), with_unit("容量")), "capacity", unit="Ah"),
+    Column("step_cumulative_energy_wh", (with_unit("Energy"), with_unit("能量")), "energy", unit="Wh"),
+    Column("step_charging_capacity_ah", (with_unit(r"Chg\. ?Cap\.?"),), "capacity", unit="Ah"),
+    Column("step_discharging_capacity_ah", (with_unit(r"DChg\. ?Cap\.?"),), "capacity", unit="Ah"),
+    Column("_datetime", (r"Date", r"Real ?time", r"Absolute Time", r"系统时间"), kind="datetime"),
+    Column("power_watt", (with_unit("Power"), with_unit("功率")), "power", unit="W"),
+    Column("temperature_t1_celsius", (with_unit("T1"), with_unit("Temperature"), with_unit("温度")), "temperature"),
+    Column("temperature_t2_celsius", (with_unit("T2"),), "temperature"),
+)
+
+NEWARE_RECORD = Layout(
+    name="neware_csv", vendor="Neware BTS",
+    description="Neware flat record export (CSV, and the 'record' sheet of the XLSX workbook)",
+    columns=_RECORD_COLUMNS, sign=NEWARE_STATES, delimiters=(",", "\t", ";"),
+    datetime_formats=DATETIME_FORMATS, min_score=0.4, priority=1,
+    fixup=lambda cols, meta: _record_fixup(cols, meta),
+)
+
+NEWARE_REGULAR = dataclasses.replace(
+    NEWARE_RECORD, name="neware_regular_csv",
+    description="Neware hierarchical 'regular' export (cycle / step / record header rows)",
+    columns=tuple(dataclasses.replace(c, required=False) if c.target == "_state" else c for c in _RECORD_COLUMNS),
+    magic=(r"^,,(?:Data ?Point|Record ?(?:ID|Index)),",), delimiters=(",",), line_filter=r"^,,",
+    header_prefix=",,", min_score=0.3, priority=2,
+    fixup=lambda cols, meta: _regular_fixup(cols, meta),
+)
+
+LAYOUTS = (NEWARE_RECORD, NEWARE_REGULAR)
+
+#: Neware step-type spelling (normalised: upper case, ``_``/``-`` -> space) -> canonical step type.
+_STEP_TYPES = (
+    (r"REST|PAUSE|搁置|静置", "REST"),
+    (r"CCCV D ?CHG|CC CV D ?CHG|CCCV DISCHARGE|恒流恒压放电", "CCCV_DCH"),
+    (r"CCCV CHG|CC CV CHG|CCCV CHARGE|恒流恒压充电", "CCCV_CHG"),
+    (r"CC D ?CHG|CC DISCHARGE|恒流放电", "CC_DCH"),
+    (r"CC CHG|CC CHARGE|恒流充电", "CC_CHG"),
+    (r"CV D ?CHG|CV DISCHARGE|恒压放电", "CV_DCH"),
+    (r"CV CHG|CV CHARGE|恒压充电", "CV_CHG"),
+    (r".*D ?CHG|.*DISCHARGE|.*放电", "DCH"),
+    (r".*CHG|.*CHARGE|.*充电", "CHG"),
+)
+
+
+def canonical_step_type(values: np.ndarray) -> np.ndarray:
+    """Canonical step types (``CC_CHG``, ``REST`` ...) from Neware ``Step Type`` strings."""
+    s = pd.Series(values, dtype="string").str.strip().fillna("")
+    codes, uniques = pd.factorize(s)
+    lut = np.empty(len(uniques) + 1, dtype=object)
+    lut[-1] = "OTHER"
+    for k, u in enumerate(uniques):
+        norm = re.sub(r"[_\-]+", " ", str(u).upper()).strip()
+        lut[k] = next((canon for pat, canon in _STEP_TYPES if re.fullmatch(pat, norm)), "OTHER")
+    return lut[np.where(codes >= 0, codes, -1)]
+
+
+def _add_step_type(cols: dict[str, SourceColumn]) -> None:
+    state = cols.get("_state")
+    if state is not None and "step_type" not in cols:
+        cols["step_type"] = SourceColumn(canonical_step_type(state.values), state.header, None,
+                                         Column("step_type", (), kind="str"))
+
+
+def _record_fixup(cols: dict[str, SourceColumn], meta: RecordMetadata) -> None:
+    _add_step_type(cols)
+
+
+def _regular_fixup(cols: dict[str, SourceColumn], meta: RecordMetadata) -> None:
+    """Give each record row the step and cycle of the rows that enclose it."""
+    levels = _scan_regular(meta.source_path)
+    n = len(cols["current_ampere"].values)
+    if levels is None:
+        meta.warn("could not read the cycle / step rows of the hierarchical export: no step or cycle numbers")
+        return
+    dp, cycle, step_id, step_type = levels
+    rows = None
+    if "record_index" in cols:
+        want = np.asarray(cols["record_index"].values, dtype="float64")
+        index = pd.Index(dp)
+        if index.is_unique:
+            rows = index.get_indexer(want)
+            if (rows < 0).any():
+                meta.warn(f"{int((rows < 0).sum())} record rows have a DataPoint not seen while scanning the "
+                          "step rows: their step and cycle are unknown")
+    if rows is None:
+        if len(dp) != n:
+            meta.warn(f"{len(dp)} record rows found by the step scan but {n} read: step and cycle numbers "
+                      "not assigned")
+            return
+        rows = np.arange(n)
+    ok = rows >= 0
+    safe = np.where(ok, rows, 0)
+
+    def take(arr, fill):
+        out = arr[safe].copy()
+        out[~ok] = fill
+        return out
+
+    cols["cycle_count"] = SourceColumn(take(cycle, np.nan), "Cycle Index (cycle rows)", None,
+                                       Column("cycle_count", (), kind="int"))
+    cols["step_id"] = SourceColumn(take(step_id, np.nan), "Step Index (step rows)", None,
+                                   Column("step_id", (), kind="int"))
+    cols["_state"] = SourceColumn(take(step_type, None), "Step Type (step rows)", None,
+                                  Column("_state", (), kind="str"))
+    _add_step_type(cols)
+    meta.conversions.append("step_id, cycle_count and Step Type taken from the enclosing step / cycle rows "
+                            "(joined on DataPoint)")
+
+
+def _scan_regular(path: str):
+    """Walk a hierarchical Neware export: per record row its DataPoint and
+    the cycle index, step index and step type in force."""
+    with open(path, "rb") as fh:
+        text = fh.read().decode("latin-1")
+    lines = text.split("\n")
+    heads = [ln.rstrip("\r") for ln in lines[:3]]
+    if len(heads) < 3 or not heads[1].startswith(",") or not heads[2].startswith(",,"):
+        return None
+    n_cycle = len(heads[0].split(","))
+    step_hdr = [h.strip() for h in heads[1].split(",")]
+
+    def pos(names, pattern):
+        return next((i for i, h in enumerate(names) if re.fullmatch(pattern, h, re.I)), None)
+
+    i_sid = pos(step_hdr, r"Step ?(?:Index|ID)")
+    i_typ = pos(step_hdr, r"Step ?Type")
+    if i_sid is None or i_typ is None:
+        return None
+    dp, cyc, sid, typ = [], [], [], []
+    cur_c, cur_s, cur_t = np.nan, np.nan, None
+
+    def num(x):
+        try:
+            return float(x)
+        except ValueError:
+            return np.nan
+
+    for ln in lines[3:]:
+        if ln.startswith(",,"):
+            end = ln.find(",", 2)
+            dp.append(num(ln[2:end if end > 0 else None]))
+            cyc.append(cur_c)
+            sid.append(cur_s)
+            typ.append(cur_t)
+        elif ln.startswith(","):
+            f = ln.rstrip("\r").split(",")
+            if len(f) > max(i_sid, i_typ):
+                cur_s, cur_t = num(f[i_sid]), f[i_typ].strip()
+        elif ln.strip():
+            f = ln.rstrip("\r").split(",")
+            cur_c = num(f[0])
+            if len(f) > n_cycle:  # first step row of the cycle appended to the cycle row
+                g = [""] + f[n_cycle:]
+                if len(g) > max(i_sid, i_typ):
+                    cur_s, cur_t = num(g[i_sid]), g[i_typ].strip()
+    return (np.asarray(dp, dtype="float64"), np.asarray(cyc, dtype="float64"), np.asarray(sid, dtype="float64"),
+            np.asarray(typ, dtype=object))
+
+
+def read_neware_csv(path, *, tz: str = "UTC"):
+    """Read a Neware CSV export (flat record export or the hierarchical
+    'regular' export, detected from content).
+
+    Parameters
+    ----------
+    path
+        File to read.
+    tz
+        IANA zone of the naive ``Date`` wall-clock column.
+
+    Returns
+    -------
+    (pandas.DataFrame, RecordMetadata)
+    """
+    from . import read
+    return read(path, tz=tz, candidates=("neware_csv", "neware_regular_csv"))
