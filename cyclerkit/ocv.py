@@ -68,7 +68,8 @@ def ocv_points(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, *, min_re
     extrapolate : bool
         Fit a 2-RC relaxation to rests that directly follow a CC step or pulse
         and report its infinite-rest voltage as ``ocv_extrapolated_V`` (NaN when
-        not fitted or when the fit is not good / hit a bound).
+        not fitted, without standard errors, or when the slowest RC pair hit
+        a bound: then the rest does not show where the voltage is going).
     end_fraction : float
         Fraction of the rest at its end averaged for ``ocv_V``.
 
@@ -140,7 +141,9 @@ def _extrapolated_ocv(df: pd.DataFrame, steps: pd.DataFrame, k: int, prev_fit):
                              warm_start=prev_fit, max_points=400)
     except DataError:
         return np.nan, prev_fit
-    if not fit.success:
+    # V_inf needs the slowest time constant resolved; a fast one at its lower bound does not matter
+    slow_ok = f"tau{fit.n_rc}" not in fit.at_bound and f"r{fit.n_rc}" not in fit.at_bound
+    if not (slow_ok and fit.stderr is not None and np.isfinite(fit.stderr.get("ocv", np.nan))):
         return np.nan, prev_fit
     return float(fit.ocv_V), fit
 

@@ -23,8 +23,10 @@ Fitting strategy
   linear least-squares problem; the best combination with physical (R > 0)
   amplitudes starts the non-linear fit.  A warm start (the neighbouring SOC's
   fit) is used instead when it fits the data better.
-* The non-linear fit is lmfit's Levenberg-Marquardt (``leastsq``) with the
-  bounds; standard errors come from its covariance.  A fit is reported as
+* Variable projection then refines the time constants alone (OCV and
+  amplitudes solved linearly inside, scipy ``least_squares`` on log tau), and
+  the full non-linear fit is lmfit's Levenberg-Marquardt (``leastsq``) with the
+  bounds, started there; standard errors come from its covariance.  A fit is reported as
   ``success`` only when lmfit converged, the covariance exists and no
   parameter sits at a bound (those are listed in ``at_bound``).
 
@@ -48,7 +50,7 @@ from .errors import DataError
 
 _LOAD = ("cc_charge", "cc_discharge", "pulse_charge", "pulse_discharge")
 
-#: Relative closeness (in log for tau, in range fraction otherwise) that counts as "at a bound".
+#: Closeness to a bound (x10 in log for tau) that counts as "at a bound" (see :func:`_at_bound`).
 BOUND_TOL = 2e-3
 
 
@@ -194,6 +196,33 @@ def _sse_for(t, v, r, tau, current_A, pulse_s) -> tuple[float, float]:
     return float(np.sum((v - shape - ocv) ** 2)), ocv
 
 
+def _vp_refine(t: np.ndarray, v: np.ndarray, tau0: np.ndarray, tau_min: float, tau_max: float,
+               current_A: float, pulse_s: float) -> tuple[float, np.ndarray, np.ndarray]:
+    """Variable projection: optimise log(tau) only, with OCV and the
+    amplitudes solved by linear least squares inside (fast and robust; the
+    lmfit fit that follows then starts at the optimum)."""
+    from scipy.optimize import least_squares
+    lo, hi = np.log(tau_min), np.log(tau_max)
+    u0 = np.clip(np.log(tau0), lo + 1e-6, hi - 1e-6)
+    ones = np.ones((len(t), 1))
+
+    def lin(u):
+        A = np.hstack((ones, np.exp(-t[:, None] / np.exp(u)[None, :])))
+        coef, *_ = np.linalg.lstsq(A, v, rcond=None)
+        return A, coef
+
+    def res(u):
+        A, coef = lin(u)
+        return A @ coef - v
+
+    sol = least_squares(res, u0, bounds=(np.full(len(u0), lo), np.full(len(u0), hi)), method="trf",
+                        x_scale=1.0, max_nfev=200)
+    _, coef = lin(sol.x)
+    tau = np.exp(sol.x)
+    r = coef[1:] / (current_A * _gain(tau, pulse_s))
+    return float(coef[0]), r, tau
+
+
 def _warm_values(warm_start, n_rc: int):
     if warm_start is None:
         return None
@@ -209,7 +238,12 @@ def _warm_values(warm_start, n_rc: int):
 
 
 def _at_bound(params: lmfit.Parameters, names: list[str]) -> list[str]:
+    """Names of parameters at a bound: tau within 2 % (in log) of a bound; a
+    resistance at its numerical bound or carrying less than 0.1 % of the
+    total resistance of the fitted pairs (a pair without amplitude is not
+    identified)."""
     out = []
+    r_total = sum(abs(params[nm].value) for nm in names if nm.startswith("r")) or 1.0
     for nm in names:
         p = params[nm]
         lo, hi, x = p.min, p.max, p.value
@@ -220,9 +254,10 @@ def _at_bound(params: lmfit.Parameters, names: list[str]) -> list[str]:
                 out.append(nm)
         else:
             span = (hi - lo) if np.isfinite(hi) and np.isfinite(lo) else max(abs(x), 1e-12)
-            if np.isfinite(lo) and x - lo <= BOUND_TOL * span:
-                out.append(nm)
-            elif np.isfinite(hi) and hi - x <= BOUND_TOL * span:
+            near_lo = np.isfinite(lo) and x - lo <= 1e-6 * span
+            near_hi = np.isfinite(hi) and hi - x <= 1e-6 * span
+            tiny = nm.startswith("r") and abs(x) < 1e-3 * r_total
+            if near_lo or near_hi or tiny:
                 out.append(nm)
     return out
 
@@ -347,6 +382,12 @@ def fit_relaxation(time_s: np.ndarray, voltage_V: np.ndarray, *, current_A: floa
         if sse_w < sse_g:
             r0_, tau0, ocv0 = wr, wt, ocv_w
             start_note = "warm start"
+    try:
+        ocv_p, r_p, tau_p = _vp_refine(t, v, tau0, tau_min, tau_max, current_A, pulse_duration_s)
+        if np.all(r_p > 0) and np.all(np.isfinite(r_p)):
+            ocv0, r0_, tau0 = ocv_p, r_p, np.clip(tau_p, tau_min * (1 + 1e-9), tau_max * (1 - 1e-9))
+    except (ValueError, np.linalg.LinAlgError):
+        pass
     v_span = float(np.ptp(v_all)) + 1e-3
     r_max = max(50.0 * v_span / abs(current_A), 10.0 * float(np.max(r0_)))
     params = lmfit.Parameters()
@@ -454,15 +495,16 @@ def fit_pulse_rest(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndar
     The window should start at rest (the RC branches are taken as relaxed at
     its first sample) and contain one or a few constant-current steps.  Model::
 
-        V(t) = OCV0 + k * Q(t) + R0 I(t) + sum_k V_k(t)
+        V(t) = OCV0 + k1 Q(t) + k2 Q(t)^2 + R0 I(t) + sum_k V_k(t)
 
-    with ``Q`` the charge drawn from the window start (Ah) and ``k`` an OCV
-    slope (V/Ah, fitted when ``fit_ocv_slope``) so that a 10 % DOD step that
-    moves the OCV is modelled; ``V_k`` is the exact response of each RC pair to
+    with ``Q`` the charge drawn from the window start (Ah) and ``k1``, ``k2``
+    the OCV slope and curvature (V/Ah, V/Ah^2, fitted when ``fit_ocv_slope``)
+    so that a 10 % DOD step that moves the OCV is modelled; ``V_k`` is the exact response of each RC pair to
     the piecewise-constant current (:func:`piecewise_current`).  The reported
     ``ocv_V`` is the OCV at the end of the window.  Bounds on tau as in
     :func:`fit_relaxation`, with the rest being the time from the last current
-    change to the end of the window.
+    change to the end of the window, and the sampling interval the finest one
+    seen right after any current change.
     """
     if n_rc not in (1, 2, 3):
         raise DataError(f"n_rc must be 1, 2 or 3, got {n_rc!r}")
@@ -480,11 +522,16 @@ def fit_pulse_rest(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndar
     t = t_all - t0
     tc = t_change - t0
     last = tc[-1]
-    first_after = int(np.searchsorted(t, last))
     if dt_s is None:
-        d = np.diff(t[first_after:first_after + 6])
-        d = d[d > 0]
-        dt_s = float(np.median(d)) if len(d) else float(np.median(np.diff(t)))
+        # finest sampling right after any current change: the fast RC is seen there
+        cands = []
+        for tcj in tc[1:]:
+            a = int(np.searchsorted(t, tcj))
+            d = np.diff(t[a:a + 6])
+            d = d[d > 0]
+            if len(d):
+                cands.append(float(np.median(d)))
+        dt_s = min(cands) if cands else float(np.median(np.diff(t)))
     rest_s = float(t[-1] - last)
     tau_min = tau_min_samples * dt_s
     tau_max = tau_max_fraction * max(rest_s, float(t[-1] - tc[1]) if len(tc) > 1 else rest_s)
@@ -537,6 +584,7 @@ def fit_pulse_rest(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndar
     params = lmfit.Parameters()
     params.add("ocv0", value=float(v_all[0]), min=float(v_all.min()) - v_span, max=float(v_all.max()) + v_span)
     params.add("ocv_slope", value=0.0, vary=fit_ocv_slope)
+    params.add("ocv_curv", value=0.0, vary=fit_ocv_slope)
     params.add("r0", value=float(np.clip(r0_guess, 1e-9, r_max * 0.9)), min=0.0, max=r_max)
     for k in range(n_rc):
         params.add(f"r{k + 1}", value=float(np.clip(r_init[k], r_max * 1e-6, r_max * 0.9)), min=0.0, max=r_max)
@@ -545,7 +593,8 @@ def fit_pulse_rest(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndar
     def model(pv, tt, qq):
         r = np.array([pv[f"r{k + 1}"] for k in range(n_rc)])
         tau = np.array([pv[f"tau{k + 1}"] for k in range(n_rc)])
-        return pv["ocv0"] + pv["ocv_slope"] * qq + _ecm_response(tt, levels, tc, pv["r0"], r, tau)
+        return pv["ocv0"] + (pv["ocv_slope"] + pv["ocv_curv"] * qq) * qq + \
+            _ecm_response(tt, levels, tc, pv["r0"], r, tau)
 
     res = lmfit.minimize(lambda p: model(p.valuesdict(), td, qd) - vd, params, method="leastsq")
     pv = res.params.valuesdict()
@@ -556,14 +605,15 @@ def fit_pulse_rest(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndar
     full = v_all - model(pv, t, q_full)
     rs, ts, order, se = _sorted_pairs(r, tau, se)
     at_b = _rename_bounds(at_b, order)
-    ocv_end = float(pv["ocv0"] + pv["ocv_slope"] * q_full[-1])
+    ocv_end = float(pv["ocv0"] + (pv["ocv_slope"] + pv["ocv_curv"] * q_full[-1]) * q_full[-1])
     return RelaxationFit(
         n_rc=n_rc, ocv_V=ocv_end, r_ohm=rs.tolist(), tau_s=ts.tolist(),
         c_F=(ts / np.where(rs > 0, rs, np.nan)).tolist(), stderr=se,
         rmse_mV=float(np.sqrt(np.mean(full ** 2)) * 1e3), residuals_V=full, at_bound=at_b,
         success=success, aic=float(res.aic), bic=float(res.bic), message=msg, r0_ohm=float(pv["r0"]),
         n_points=len(td), dt_s=float(dt_s), tau_bounds_s=(float(tau_min), float(tau_max)),
-        method="pulse_rest", extra={"ocv_slope_V_per_Ah": float(pv["ocv_slope"])})
+        method="pulse_rest", extra={"ocv_slope_V_per_Ah": float(pv["ocv_slope"]),
+                                           "ocv_curvature_V_per_Ah2": float(pv["ocv_curv"])})
 
 
 # ----------------------------------------------------------------------------------------------
@@ -578,7 +628,10 @@ def relaxation_window(df: pd.DataFrame, steps: pd.DataFrame, k: int) -> dict[str
     step's sampling interval)`` (so a rest first logged a minute after the edge
     is not shifted); leading rest samples still logged with the load current
     (misaligned logging) are dropped.  The pulse duration runs from the on-edge
-    (defined the same way) to the off-edge.
+    (defined the same way) to the off-edge.  Leading rest samples whose
+    current is still above the rest threshold (2 % of the pulse at least: a
+    current ramp-down) are not used, nor a first sample logged within half a
+    sampling interval of the edge (caught mid-transition).
     """
     kinds = steps["kind"].to_numpy().astype(str)
     if kinds[k] != "rest" or k == 0 or kinds[k - 1] not in _LOAD:
@@ -600,11 +653,16 @@ def relaxation_window(df: pd.DataFrame, steps: pd.DataFrame, k: int) -> dict[str
         t_on = min(float(t[a_l]), float(t[a_l - 1]) + dt_before)
     else:
         t_on = float(t[a_l])
+    # skip rest samples still carrying part of the load current (ramp-down or late current logging)
+    rest_tol = max(float(steps.attrs.get("rest_current_A", 0.0)), 0.02 * abs(med))
     first = a_r
-    while first < b_r - 1 and abs(i[first]) > 0.5 * abs(med):
+    while first < b_r - 1 and abs(i[first]) > rest_tol:
         first += 1
     dt_first = np.diff(t[first:min(first + 6, b_r)])
     dt_first = dt_first[dt_first > 0]
+    # a sample logged within half a sampling interval of the edge is caught mid-transition
+    if len(dt_first) and first < b_r - 1 and t[first] - t_off < 0.5 * float(np.median(dt_first)):
+        first += 1
     return {
         "time_s": t[first:b_r], "voltage_V": v[first:b_r], "current_A": med,
         "pulse_duration_s": max(t_off - t_on, 1e-9), "t_edge_s": t_off,
