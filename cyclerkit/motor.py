@@ -216,17 +216,17 @@ def loss_model_map(*, rated_power_W: float, base_speed_rpm: float, max_speed_rpm
     for nm, val in (("rated_power_W", rated_power_W), ("base_speed_rpm", base_speed_rpm),
                     ("max_speed_rpm", max_speed_rpm)):
         if not (isinstance(val, (int, float)) and math.isfinite(val) and val > 0):
-            raise ConfigError(f"motor.{nm}: must be a positive number, got {val!r}")
+            raise ConfigError(f"[motor] {nm}: must be a positive number, got {val!r}")
     if max_speed_rpm <= base_speed_rpm:
-        raise ConfigError(f"motor.max_speed_rpm ({max_speed_rpm}) must exceed "
-                          f"motor.base_speed_rpm ({base_speed_rpm})")
+        raise ConfigError(f"[motor] max_speed_rpm ({max_speed_rpm:g}) must exceed "
+                          f"base_speed_rpm ({base_speed_rpm:g})")
     if not 0 <= generating_torque_fraction <= 2:
-        raise ConfigError("motor.generating_torque_fraction: expected a value in [0, 2]")
+        raise ConfigError("[motor] generating_torque_fraction: expected a value in [0, 2]")
     w_b = base_speed_rpm * RPM
     t_b = rated_power_W / w_b
     t_pk = t_b if peak_torque_Nm is None else float(peak_torque_Nm)
     if not t_pk > 0:
-        raise ConfigError(f"motor.peak_torque_Nm: must be positive, got {peak_torque_Nm!r}")
+        raise ConfigError(f"[motor] peak_torque_Nm: must be positive, got {peak_torque_Nm!r}")
     speed = np.linspace(0.0, max_speed_rpm, n_speed)
     torque = np.linspace(0.0, t_pk, n_torque)
     w = (speed * RPM / w_b)[:, None]

@@ -245,14 +245,19 @@ def vehicle_from_dict(doc: dict, *, source: str = "<dict>", base_dir: Path | Non
             raise ConfigError(f"{source}: [motor.losses] must be a table")
         losses = LossCoefficients(**{k: _get(lsec, "motor.losses", k, source, default=getattr(defaults, k),
                                              lo=0, hi=1) for k in ("constant", "copper", "iron", "windage")})
-        motor = loss_model_map(
-            rated_power_W=gm("rated_power_W", lo=0, lo_open=True, hi=1e7),
-            base_speed_rpm=gm("base_speed_rpm", lo=0, lo_open=True, hi=1e5),
-            max_speed_rpm=gm("max_speed_rpm", lo=0, lo_open=True, hi=1e5),
-            peak_torque_Nm=gm("peak_torque_Nm", default=None, lo=0, lo_open=True, optional=True),
-            voltage_V=voltage, current_limit_A=ilim, losses=losses,
-            generating_torque_fraction=gm("generating_torque_fraction", default=1.0, lo=0, hi=2),
-            name=f"{mtype} {gm('rated_power_W') / 1000:g} kW")
+        try:
+            motor = loss_model_map(
+                rated_power_W=gm("rated_power_W", lo=0, lo_open=True, hi=1e7),
+                base_speed_rpm=gm("base_speed_rpm", lo=0, lo_open=True, hi=1e5),
+                max_speed_rpm=gm("max_speed_rpm", lo=0, lo_open=True, hi=1e5),
+                peak_torque_Nm=gm("peak_torque_Nm", default=None, lo=0, lo_open=True, optional=True),
+                voltage_V=voltage, current_limit_A=ilim, losses=losses,
+                generating_torque_fraction=gm("generating_torque_fraction", default=1.0, lo=0, hi=2),
+                name=f"{mtype} {gm('rated_power_W') / 1000:g} kW")
+        except ConfigError as exc:
+            if str(exc).startswith(source):
+                raise
+            raise ConfigError(f"{source}: {exc}") from None
     gp = lambda key, **kw: _get(p, "pack", key, source, **kw)  # noqa: E731
     pack = PackConfig(
         n_series=gp("n_series", lo=1, integer=True, hi=10000),

@@ -1,0 +1,103 @@
+"""Driving cycles: bundled data against published facts, user CSV parsing and
+the errors it must raise."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from cyclerkit.drivecycles import (BUILTIN, KMH, MPH, available_cycles, cycle_summary, load_cycle,
+                                   read_cycle_csv)
+from cyclerkit.errors import ParseError
+
+# (duration s, distance km, v_max km/h) from the published schedules
+# (reference notes section 9 / SOURCES.md)
+PUBLISHED = {
+    "udds": (1369, 11.990, 91.25), "hwfet": (765, 16.507, 96.40), "us06": (600, 12.888, 129.23),
+    "ftp75": (1874, 17.769, 91.25), "nedc": (1179, 11.013, 120.0), "wltc_class3a": (1800, 23.194, 131.3),
+    "wltc_class3b": (1800, 23.266, 131.3), "jc08": (1204, 8.159, 81.6), "jp1015": (660, 4.165, 70.0),
+}
+
+
+def test_all_builtins_installed():
+    assert sorted(available_cycles()) == sorted(BUILTIN)
+
+
+@pytest.mark.parametrize("name", sorted(PUBLISHED))
+def test_builtin_matches_published(name):
+    dur, km, vmax = PUBLISHED[name]
+    c = load_cycle(name)
+    s = cycle_summary(c)
+    assert c.dt_s == 1.0
+    assert s["duration_s"] == dur
+    assert s["distance_m"] / 1000 == pytest.approx(km, abs=0.0015)
+    assert s["v_max_m_s"] * 3.6 == pytest.approx(vmax, abs=0.01)
+    assert np.all(c.speed_m_s >= 0) and c.speed_m_s[0] == 0 and c.speed_m_s[-1] == 0
+
+
+def test_exact_checksums():
+    # UN GTR 15 checksum and the UDDS sum of speeds (reference notes section 13)
+    assert load_cycle("wltc_class3b").speed_m_s.sum() / KMH == pytest.approx(83758.6, abs=0.05)
+    assert load_cycle("wltc_class3a").speed_m_s.sum() / KMH == pytest.approx(83496.9, abs=0.05)
+    udds = load_cycle("udds")
+    assert udds.speed_m_s.sum() / KMH == pytest.approx(43164.86, abs=0.05)
+    # a_max = 3.3 mph/s
+    assert np.diff(udds.speed_m_s).max() == pytest.approx(3.3 * MPH, abs=1e-4)
+
+
+def test_aliases():
+    assert load_cycle("FTP-75").name == "ftp75"
+    assert load_cycle("10-15").name == "jp1015"
+    assert load_cycle("wltc3b").name == "wltc_class3b"
+
+
+def test_repeat():
+    base = load_cycle("udds")
+    rep = load_cycle("udds", repeat=3)
+    assert rep.duration_s == 3 * base.duration_s
+    assert rep.distance_m == pytest.approx(3 * base.distance_m, rel=1e-12)
+    assert rep.repetitions == 3
+    assert np.all(np.diff(rep.time_s) == 1.0)
+    with pytest.raises(ValueError):
+        base.repeat(0)
+
+
+def _write(tmp_path, text, name="c.csv"):
+    p = tmp_path / name
+    p.write_text(text)
+    return p
+
+
+def test_user_csv_units_and_grade(tmp_path):
+    p = _write(tmp_path, "# my cycle\ntime_s,speed_mph,grade_percent\n0,0,0\n2,10,2\n4,20,-1\n")
+    c = read_cycle_csv(p)
+    assert c.dt_s == 2.0
+    np.testing.assert_allclose(c.speed_m_s, [0, 10 * MPH, 20 * MPH])
+    np.testing.assert_allclose(c.grade, [0, 0.02, -0.01])
+    p2 = _write(tmp_path, "time_s,speed_m_per_s\n0,0\n1,5\n2,0\n", "b.csv")
+    np.testing.assert_allclose(load_cycle(p2).speed_m_s, [0, 5, 0])
+
+
+@pytest.mark.parametrize("body, line, column, words", [
+    ("time_s,speed_kmh\n0,0\n1,5\n3,6\n4,0\n", 4, "time_s", "gap"),
+    ("time_s,speed_kmh\n0,0\n1,5\n1.5,6\n2.5,0\n", 4, "time_s", "non-uniform"),
+    ("time_s,speed_kmh\n0,0\n1,-5\n2,0\n", 3, "speed_kmh", "negative"),
+    ("time_s,speed_kmh\n0,0\n1,nan\n2,0\n", 3, "speed_kmh", "NaN"),
+    ("time_s,speed_kmh\n0,0\n1,abc\n2,0\n", 3, "speed_kmh", "not a number"),
+    ("time_s,speed_kmh\n0,0\n2,1\n1,0\n", 4, "time_s", "backwards"),
+    ("time_s,speed\n0,0\n1,1\n", 1, None, "unit"),
+    ("time_s,speed_kmh\n0,0\n1\n", 3, "speed_kmh", "missing"),
+])
+def test_bad_cycle_names_line_and_field(tmp_path, body, line, column, words):
+    p = _write(tmp_path, body)
+    with pytest.raises(ParseError) as ei:
+        read_cycle_csv(p)
+    err = ei.value
+    assert err.line == line
+    assert err.column == column
+    assert words.lower() in str(err).lower()
+    assert str(p) in str(err)
+
+
+def test_unknown_name():
+    with pytest.raises(ParseError, match="built-in"):
+        load_cycle("nosuchcycle")
