@@ -55,7 +55,11 @@ from ..schema import RecordMetadata
 from ._layout import Column, Layout
 from ._record import SourceColumn
 
-DATETIME_FORMATS = ("%m/%d/%Y %H:%M:%S.%f", "%m/%d/%Y %H:%M:%S")
+#: Format of the one-value wall-clock column built from a preamble start time
+#: (see :func:`start_time_origin`); layouts using it list it in their formats.
+ISO_FORMAT = "%Y-%m-%dT%H:%M:%S.%f"
+
+DATETIME_FORMATS = ("%m/%d/%Y %H:%M:%S.%f", "%m/%d/%Y %H:%M:%S", ISO_FORMAT)
 
 _META = {
     "start_time": (r"^Acquisition started on\s*:[ \t]*(?P<v>\d[^\n]*?)\s*$",),
@@ -176,7 +180,7 @@ def _fixup(cols: dict[str, SourceColumn], meta: RecordMetadata) -> None:
     """BioLogic quirks the declarative layout cannot say (see module docstring)."""
     _time_column(cols, meta)
     _tidy_meta(meta)
-    _start_time_origin(cols, meta)
+    start_time_origin(cols, meta)
     # test-scoped accumulators from the half-cycle counters
     for src, dst in (("_q_charge", "charging_capacity_ah"), ("_q_discharge", "discharging_capacity_ah"),
                      ("_e_charge", "charging_energy_wh"), ("_e_discharge", "discharging_energy_wh")):
@@ -238,12 +242,15 @@ def _tidy_meta(meta: RecordMetadata) -> None:
                   f"{meta.extra.get('header_line')}; the header found by its columns was used")
 
 
-def _start_time_origin(cols: dict[str, SourceColumn], meta: RecordMetadata) -> None:
-    """Make ``Acquisition started on`` the origin of ``unix_time_second``.
+def start_time_origin(cols: dict[str, SourceColumn], meta: RecordMetadata) -> None:
+    """Make the preamble start time the origin of ``unix_time_second``.
 
-    The engine takes Unix time from a wall-clock column only; the preamble
-    start is handed to it as a one-value wall-clock column at the first row
-    (start + first test time), so the user's time zone applies as usual.
+    The engine takes Unix time from a wall-clock column only; a preamble
+    start (``Acquisition started on``, ``~Start of Test``) is handed to it as
+    a one-value wall-clock column at the first row (start + first test time,
+    in :data:`ISO_FORMAT`, which the layout must list), so the user's time
+    zone applies as for any timestamp.  Nothing is done where the file has a
+    timestamp column or the preamble no start time.
     """
     local = meta.extra.get("start_time_local")
     if local is None or "_datetime" in cols or "test_time_second" not in cols:
@@ -251,10 +258,15 @@ def _start_time_origin(cols: dict[str, SourceColumn], meta: RecordMetadata) -> N
     t = np.asarray(cols["test_time_second"].values, dtype="float64")
     if t.size == 0 or not np.isfinite(t[0]):
         return
-    first = _dt.datetime.fromisoformat(local) + _dt.timedelta(seconds=float(t[0]))
+    if cols["test_time_second"].spec.kind != "float" or cols["test_time_second"].spec.quantity != "time":
+        return
+    from . import _units
+    unit = cols["test_time_second"].unit or cols["test_time_second"].spec.unit or "s"
+    scale = _units.factor("time", unit) or 1.0
+    first = _dt.datetime.fromisoformat(local) + _dt.timedelta(seconds=float(t[0]) * scale)
     values = np.full(t.size, None, dtype=object)
-    values[0] = first.strftime("%m/%d/%Y %H:%M:%S.%f")
-    cols["_datetime"] = SourceColumn(values, "Acquisition started on", None, Column("_datetime", (), kind="datetime"))
+    values[0] = first.strftime(ISO_FORMAT)
+    cols["_datetime"] = SourceColumn(values, "preamble start time", None, Column("_datetime", (), kind="datetime"))
 
 
 def _check_oxred(current: np.ndarray, oxred: np.ndarray, header: str, meta: RecordMetadata,
