@@ -209,6 +209,42 @@ def canonical_order(df: pd.DataFrame) -> pd.DataFrame:
     return out.reset_index(drop=True)
 
 
+def frame_from_arrays(arrays: dict[str, Any]) -> pd.DataFrame:
+    """Canonical DataFrame from column arrays without copying them.
+
+    Canonical columns come first in :data:`COLUMNS` order.  Numeric arrays are
+    wrapped zero-copy; building through Arrow with ``split_blocks`` avoids the
+    block consolidation (a full copy) of ``pandas.DataFrame(dict)``.
+    """
+    import pyarrow as pa
+    order = [c for c in COLUMNS if c in arrays] + [c for c in arrays if c not in COLUMNS]
+    cols = {}
+    for name in order:
+        v = arrays[name]
+        want = COLUMNS.get(name)
+        if isinstance(v, pd.Categorical):
+            v = pa.DictionaryArray.from_arrays(pa.array(v.codes, mask=v.codes < 0),
+                                               pa.array(np.asarray(v.categories, dtype=object), type=pa.string()))
+        elif isinstance(v, (pa.Array, pa.ChunkedArray)):
+            pass
+        else:
+            v = np.asarray(v)
+            if want in ("float64", "int64") and v.dtype != want:
+                v = v.astype(want)
+            v = pa.array(v)
+        cols[name] = v
+    table = pa.table(cols)
+    return table.to_pandas(split_blocks=True, self_destruct=True)
+
+
+def step_count_from(key: np.ndarray) -> np.ndarray:
+    """Step counter (1, 2, ...) that increments at every change of *key*."""
+    change = np.ones(len(key), dtype=bool)
+    if len(key) > 1:
+        change[1:] = key[1:] != key[:-1]
+    return np.cumsum(change).astype("int64")
+
+
 def add_step_count(df: pd.DataFrame) -> pd.DataFrame:
     """Add ``step_count`` (starts at 1, +1 at every new step execution, never
     repeats) from ``step_id`` changes, or from ``step_type`` changes when the
@@ -220,9 +256,5 @@ def add_step_count(df: pd.DataFrame) -> pd.DataFrame:
             break
     if key is None:
         return df
-    k = key.to_numpy()
-    change = np.ones(len(k), dtype=bool)
-    if len(k) > 1:
-        change[1:] = k[1:] != k[:-1]
-    df["step_count"] = np.cumsum(change).astype("int64")
+    df["step_count"] = step_count_from(key.to_numpy())
     return df

@@ -8,9 +8,15 @@ Adding a layout is a few declarative lines in the vendor's module.
 """
 from __future__ import annotations
 
+import functools
 import re
 from dataclasses import dataclass, field
 from typing import Callable, Mapping
+
+
+@functools.lru_cache(maxsize=4096)
+def _compiled(pattern: str) -> re.Pattern:
+    return re.compile(pattern, flags=re.IGNORECASE)
 
 #: Regex fragment that captures a unit written after a quantity name in any of
 #: the usual ways: ``Current (A)``, ``Current(A)``, ``Current [A]``, ``I/mA``,
@@ -71,7 +77,7 @@ class Column:
 
     def match(self, header: str) -> re.Match | None:
         for p in self.patterns:
-            m = re.fullmatch(p, header, flags=re.IGNORECASE)
+            m = _compiled(p).fullmatch(header)
             if m:
                 return m
         return None

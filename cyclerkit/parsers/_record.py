@@ -14,9 +14,11 @@ from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
 
 import numpy as np
 import pandas as pd
+import pyarrow as pa
+import pyarrow.compute as pc
 
 from ..errors import ParseError
-from ..schema import RecordMetadata, add_step_count, canonical_order
+from ..schema import RecordMetadata, frame_from_arrays, step_count_from
 from . import _units
 from ._layout import Column, Layout, StateSign
 
@@ -40,34 +42,57 @@ def _line_mapper(first_line: int, line_numbers: np.ndarray | None) -> Callable[[
     return lambda row: int(first_line + row)
 
 
-def parse_duration(values: np.ndarray) -> np.ndarray:
+def as_text(values) -> pa.Array:
+    """Arrow string array of *values* (Arrow arrays pass through), trimmed of
+    whitespace, tabs and quotes; empty cells become null."""
+    if isinstance(values, pa.ChunkedArray):
+        arr = values.combine_chunks()
+    elif isinstance(values, pa.Array):
+        arr = values
+    else:
+        arr = pa.array(np.asarray(values, dtype=object), type=pa.string(), from_pandas=True)
+    if not pa.types.is_string(arr.type) and not pa.types.is_large_string(arr.type):
+        arr = pc.cast(arr, pa.string())
+    arr = pc.utf8_trim(arr, characters=" \t\r\"'")
+    return pc.if_else(pc.equal(arr, ""), pa.scalar(None, pa.string()), arr)
+
+
+def _float(arr: pa.Array) -> np.ndarray:
+    return pc.cast(arr, pa.float64(), safe=False).to_numpy(zero_copy_only=False)
+
+
+def parse_duration(values) -> np.ndarray:
     """Seconds from duration strings.
 
     Accepts ``1d 02:18:47.4``, ``  0d 00:00:5.05000019073486``,
     ``130:57:00`` (hours above 24), ``02:18:47``, ``18:47.5`` and plain
     numbers (taken as seconds).  Unparseable cells become NaN.
     """
-    s = pd.Series(values, dtype="string").str.strip()
-    num = pd.to_numeric(s, errors="coerce")
-    parts = s.str.extract(r"^(?:(?P<d>\d+)\s*d\s*)?(?:(?P<h>\d+):)?(?P<m>\d+):(?P<s>\d+(?:[.,]\d*)?)$")
-    d = pd.to_numeric(parts["d"], errors="coerce").fillna(0)
-    h = pd.to_numeric(parts["h"], errors="coerce").fillna(0)
-    m = pd.to_numeric(parts["m"], errors="coerce")
-    sec = pd.to_numeric(parts["s"].str.replace(",", ".", regex=False), errors="coerce")
-    out = d * 86400 + h * 3600 + m * 60 + sec
-    out = out.where(m.notna(), num)
-    return out.to_numpy(dtype="float64", na_value=np.nan)
+    arr = as_text(values)
+    arr = pc.replace_substring(arr, ",", ".")
+    parts = pc.extract_regex(arr, r"^(?:(?P<d>\d+)\s*d\s*)?(?:(?P<h>\d+):)?(?P<m>\d+):(?P<s>\d+(?:\.\d*)?)$")
+    def field(name):
+        f = pc.struct_field(parts, name)
+        f = pc.if_else(pc.equal(f, ""), pa.scalar(None, pa.string()), f)
+        return pc.cast(f, pa.float64()).to_numpy(zero_copy_only=False)
+    d, h, m, sec = (field(k) for k in ("d", "h", "m", "s"))
+    out = np.nan_to_num(d) * 86400 + np.nan_to_num(h) * 3600 + m * 60 + sec
+    plain = np.isnan(m)
+    if plain.any():
+        num = pd.to_numeric(pd.Series(arr.to_pandas()[plain]), errors="coerce").to_numpy("float64", na_value=np.nan)
+        out[plain] = num
+    return out
 
 
-def parse_datetime(values: np.ndarray, formats: tuple[str, ...], *, path: str,
+def parse_datetime(values, formats: tuple[str, ...], *, path: str,
                    column: str) -> tuple[pd.DatetimeIndex, str]:
     """Parse wall-clock strings with the first of *formats* that parses the
-    first non-empty value; returns naive timestamps and the format used."""
-    s = pd.Series(values, dtype="string").str.strip().str.strip("\t\"'")
+    first non-empty values; returns naive timestamps and the format used."""
+    arr = as_text(values)
+    s = pd.Series(arr.to_pandas(), dtype=object)
     first = s.dropna()
-    first = first[first != ""]
     if first.empty:
-        return pd.DatetimeIndex(pd.to_datetime(pd.Series([pd.NaT] * len(s)))), ""
+        return pd.DatetimeIndex([pd.NaT] * len(s)), ""
     sample = first.iloc[: min(len(first), 50)]
     for fmt in formats:
         try:
@@ -94,13 +119,14 @@ def to_unix(naive: pd.DatetimeIndex, tz: str) -> np.ndarray:
     return ns / 1e9
 
 
-def _state_codes(states: np.ndarray, rule: StateSign) -> tuple[np.ndarray, dict[str, str]]:
+def _state_codes(states, rule: StateSign) -> tuple[np.ndarray, dict[str, str]]:
     """+1 charge, -1 discharge, 0 rest, NaN other, per row (vectorised via
     the few unique state values)."""
-    s = pd.Series(states, dtype="string").str.strip().fillna("")
-    codes, uniques = pd.factorize(s)
+    enc = pc.dictionary_encode(as_text(states))
+    codes = enc.indices.to_numpy(zero_copy_only=False)
+    uniques = enc.dictionary.to_pylist()
     mapping: dict[str, str] = {}
-    val = np.full(len(uniques), np.nan)
+    val = np.full(len(uniques) + 1, np.nan)
     for k, u in enumerate(uniques):
         u = str(u)
         if any(re.fullmatch(p, u, flags=re.IGNORECASE) for p in rule.charge):
@@ -111,8 +137,16 @@ def _state_codes(states: np.ndarray, rule: StateSign) -> tuple[np.ndarray, dict[
             val[k], mapping[u] = 0.0, "rest"
         else:
             mapping[u] = "other"
-    out = np.where(codes >= 0, val[np.clip(codes, 0, None)], np.nan)
-    return out, mapping
+    if enc.null_count:
+        codes = np.where(enc.indices.is_null().to_numpy(zero_copy_only=False), len(uniques), codes)
+    return val[codes.astype(np.int64)], mapping
+
+
+def categorical(values) -> pd.Categorical:
+    """Categorical of trimmed text values (Arrow dictionary encoding)."""
+    enc = pc.dictionary_encode(as_text(values))
+    codes = enc.indices.fill_null(-1).to_numpy(zero_copy_only=False).astype(np.int64)
+    return pd.Categorical.from_codes(codes, categories=pd.Index(enc.dictionary.to_pylist(), dtype=object))
 
 
 def apply_sign(current: np.ndarray, states: np.ndarray | None, layout: Layout,
@@ -162,8 +196,12 @@ def apply_sign(current: np.ndarray, states: np.ndarray | None, layout: Layout,
 
 
 def _step_type_from_states(code: np.ndarray) -> pd.Categorical:
-    labels = np.where(code == 1.0, "CHG", np.where(code == -1.0, "DCH", np.where(code == 0.0, "REST", "OTHER")))
-    return pd.Categorical(labels)
+    idx = np.where(code == 1.0, 0, np.where(code == -1.0, 1, np.where(code == 0.0, 2, 3)))
+    cats = pd.Index(["CHG", "DCH", "REST", "OTHER"])
+    used = np.unique(idx)
+    remap = np.full(4, -1)
+    remap[used] = np.arange(len(used))
+    return pd.Categorical.from_codes(remap[idx], categories=cats[used])
 
 
 def build_record(cols: dict[str, SourceColumn], layout: Layout, meta: RecordMetadata, *,
@@ -293,19 +331,24 @@ def build_record(cols: dict[str, SourceColumn], layout: Layout, meta: RecordMeta
         out["step_type"] = _step_type_from_states(code)
     for target, sc in cols.items():
         if sc.spec.kind == "str" and not target.startswith("_"):
-            out[target] = pd.Categorical(pd.Series(sc.values, dtype="string").str.strip())
+            out[target] = categorical(sc.values)
             meta.column_map[target] = sc.header
 
-    df = pd.DataFrame({k: v for k, v in out.items() if not k.startswith("_")})
-    for c in ("step_id", "cycle_count", "record_index"):
-        if c in df.columns:
-            v = df[c].to_numpy(dtype="float64")
+    arrays = {k: v for k, v in out.items() if not k.startswith("_")}
+    for c in ("step_id", "cycle_count", "record_index", "step_count"):
+        if c in arrays:
+            v = np.asarray(arrays[c], dtype="float64")
             if np.isnan(v).any():
                 v = pd.Series(v).ffill().bfill().fillna(0).to_numpy()
-            df[c] = v.astype("int64")
-    df = add_step_count(df)
-    check_values(df, meta, line_of)
-    return canonical_order(df)
+            arrays[c] = v.astype("int64")
+    if "step_count" not in arrays:
+        key = arrays.get("step_id")
+        if key is None and "step_type" in arrays:
+            key = np.asarray(arrays["step_type"].codes)
+        if key is not None:
+            arrays["step_count"] = step_count_from(np.asarray(key))
+    check_values(arrays, meta, line_of)
+    return frame_from_arrays(arrays)
 
 
 def _datetime_to_unix(sc: SourceColumn, layout: Layout, meta: RecordMetadata, tz: str,
@@ -319,29 +362,29 @@ def _datetime_to_unix(sc: SourceColumn, layout: Layout, meta: RecordMetadata, tz
     the two disagree.
     """
     path = meta.source_path
-    vals = sc.values
     formats = layout.datetime_formats or ("%Y-%m-%d %H:%M:%S", "%Y-%m-%dT%H:%M:%S")
     meta.timezone = tz
-    s = pd.Series(vals, dtype="string").str.strip().str.strip("\t\"'")
-    valid = s.notna() & (s != "")
-    if not valid.any():
-        return np.full(len(s), np.nan)
-    time_only = bool(re.fullmatch(r"\d{1,2}:\d{2}:\d{2}(?:\.\d+)?(?:\s*[AP]M)?", str(s[valid].iloc[0]), re.I))
+    arr = as_text(sc.values)
+    valid_mask = arr.is_valid().to_numpy(zero_copy_only=False)
+    if not valid_mask.any():
+        return np.full(len(arr), np.nan)
+    idx = np.flatnonzero(valid_mask)
+    first_val = arr[int(idx[0])].as_py()
+    time_only = bool(re.fullmatch(r"\d{1,2}:\d{2}:\d{2}(?:\.\d+)?(?:\s*[AP]M)?", str(first_val), re.I))
     if time_only:
         if date_hint is None:
             meta.warn(f"column '{sc.header}' holds times without a date and the preamble has no test date: "
                       "no Unix time")
-            return np.full(len(s), np.nan)
-        s = date_hint.strftime("%m/%d/%Y ") + s
+            return np.full(len(arr), np.nan)
+        arr = pc.binary_join_element_wise(date_hint.strftime("%m/%d/%Y"), arr, " ")
         formats = ("%m/%d/%Y %H:%M:%S", "%m/%d/%Y %H:%M:%S.%f", "%m/%d/%Y %I:%M:%S %p")
         meta.conversions.append(f"'{sc.header}' holds times only: date {date_hint.isoformat()} taken from the preamble")
     if test_time is not None and np.isfinite(test_time).any():
-        idx = np.flatnonzero(valid.to_numpy())
         i0, i1 = int(idx[0]), int(idx[-1])
-        ends, fmt = parse_datetime(np.array([s.iloc[i0], s.iloc[i1]], dtype=object), formats,
+        ends, fmt = parse_datetime(np.array([arr[i0].as_py(), arr[i1].as_py()], dtype=object), formats,
                                    path=path, column=sc.header)
         if ends.isna().any():
-            raise ParseError(path, f"cannot parse timestamp {s.iloc[i0]!r} with format {fmt!r}",
+            raise ParseError(path, f"cannot parse timestamp {arr[i0].as_py()!r} with format {fmt!r}",
                              line=line_of(i0), column=sc.header)
         u = to_unix(ends, tz)
         t0 = u[0] - test_time[i0]
@@ -366,39 +409,40 @@ def _datetime_to_unix(sc: SourceColumn, layout: Layout, meta: RecordMetadata, tz
                 return u[0] - test_time[i0] + test_time
         meta.warn(f"wall clock '{sc.header}' and test time disagree by {drift:.1f} s over the test: "
                   "unix_time_second taken from every timestamp")
-    naive, fmt = parse_datetime(s.to_numpy(dtype=object), formats, path=path, column=sc.header)
+    naive, fmt = parse_datetime(arr, formats, path=path, column=sc.header)
     if time_only:
         # a time-only column rolls over at midnight: add a day at every backwards jump
         ns = naive.as_unit("ns").asi8.astype("float64")
         jumps = np.r_[0, np.diff(ns)] < -12 * 3600e9
         naive = pd.DatetimeIndex(naive + pd.to_timedelta(np.cumsum(jumps), unit="D"))
-    bad = naive.isna() & valid.to_numpy()
+    bad = naive.isna() & valid_mask
     if bad.any():
         k = int(np.flatnonzero(bad)[0])
         meta.warn(f"{int(bad.sum())} timestamps in '{sc.header}' could not be parsed with {fmt!r} "
-                  f"(first at line {line_of(k)}: {s.iloc[k]!r})")
+                  f"(first at line {line_of(k)}: {arr[k].as_py()!r})")
     meta.conversions.append(f"'{sc.header}' parsed with {fmt!r} as wall clock in {tz} -> Unix s")
     return to_unix(naive, tz)
 
 
-def check_values(df: pd.DataFrame, meta: RecordMetadata, line_of: Callable[[int], int]) -> None:
+def check_values(arrays: dict, meta: RecordMetadata, line_of: Callable[[int], int]) -> None:
     """Unit contradictions, absurd values and time order: fix what is certain,
-    warn with line numbers, never reorder rows."""
-    if df.empty:
+    warn with line numbers, never reorder rows.  Works in place on the
+    column arrays."""
+    v = np.asarray(arrays["voltage_volt"], dtype="float64")
+    if not len(v):
         return
-    v = df["voltage_volt"].to_numpy()
     finite = np.isfinite(v)
     if finite.any():
-        med = float(np.median(np.abs(v[finite])))
+        med = float(np.median(np.abs(v[finite][:: max(1, finite.sum() // 100_000)])))
         if med > 100.0 and meta.units.get("voltage_volt", "V") in ("V", "Volts", "Volt", None):
-            df["voltage_volt"] = v / 1000.0
-            v = df["voltage_volt"].to_numpy()
+            arrays["voltage_volt"] = v / 1000.0
             hdr = meta.column_map.get("voltage_volt", "voltage")
             meta.conversions.append(f"'{hdr}' values are in mV although the header says V: divided by 1000")
             meta.warn(f"column '{hdr}' is labelled volts but holds millivolts (median {med:.0f}); converted")
     for col, limit, unit in (("voltage_volt", 1000.0, "V"), ("current_ampere", 1e5, "A")):
-        x = df[col].to_numpy()
-        bad = ~np.isfinite(x) | (np.abs(x) > limit)
+        x = np.asarray(arrays[col], dtype="float64")
+        with np.errstate(invalid="ignore"):
+            bad = ~(np.abs(x) <= limit)
         if bad.any():
             k = int(np.flatnonzero(bad)[0])
             nan_count = int((~np.isfinite(x)).sum())
@@ -412,8 +456,8 @@ def check_values(df: pd.DataFrame, meta: RecordMetadata, line_of: Callable[[int]
                       f"(first at line {line_of(k)}: {x[k]!r}); set to NaN")
             x = x.copy()
             x[bad] = np.nan
-            df[col] = x
-    t = df["test_time_second"].to_numpy()
+            arrays[col] = x
+    t = np.asarray(arrays["test_time_second"], dtype="float64")
     if len(t) > 1:
         dt = np.diff(t)
         back = np.flatnonzero(dt < 0)

@@ -110,8 +110,14 @@ class HeaderMatch:
 def find_header(head: Head, layout: Layout) -> HeaderMatch | None:
     """Best header line for *layout* among the first lines of the head."""
     best: HeaderMatch | None = None
+    since_best = 0
     for i, line in enumerate(head.lines[:MAX_HEADER_LINE]):
-        if not line.strip():
+        if best is not None:
+            since_best += 1
+            # the header precedes the data: once found, a few more lines suffice
+            if best.score >= 0.999 or since_best > 20:
+                break
+        if not line.strip() or not _has_words(line):
             continue
         for d in layout.delimiters:
             if d not in line:
@@ -122,9 +128,17 @@ def find_header(head: Head, layout: Layout) -> HeaderMatch | None:
             s = layout.score(headers)
             if s >= layout.min_score and (best is None or s > best.score + 1e-9):
                 best = HeaderMatch(layout, i, d, headers, s)
-        if best is not None and best.score >= 0.999:
-            break
+                since_best = 0
     return best
+
+
+_WORD = re.compile(r"[A-Za-z\u00c0-\uffff]{2,}")
+
+
+def _has_words(line: str) -> bool:
+    """A header line has at least two alphabetic tokens; data lines rarely do."""
+    it = _WORD.finditer(line)
+    return next(it, None) is not None and next(it, None) is not None
 
 
 def _unique_names(headers: list[str]) -> list[str]:
@@ -211,24 +225,27 @@ def read_delimited(path: str | Path, layout: Layout, *, tz: str = "UTC", head: H
 
     data_start = header.line_index + 1
     first_line = data_start + 1  # 1-based
+    offset = head.offsets[data_start] if data_start < len(head.offsets) else len(head.raw)
     with open(path, "rb") as fh:
-        if data_start < len(head.offsets):
-            fh.seek(head.offsets[data_start])
-            body = fh.read()
-        else:
-            body = b""
-    # The first data line decides the real field count (trailing delimiters).
-    first_nonempty = next((ln for ln in body.split(b"\n", 50)[:50] if ln.strip()), b"")
+        fh.seek(offset)
+        sample = fh.read(1 << 16)
+    line_numbers = None
     if layout.strip_line_quotes or layout.line_filter:
+        with open(path, "rb") as fh:
+            fh.seek(offset)
+            body = fh.read()
         body, line_numbers = _prefilter(body, layout, first_line)
-        first_nonempty = next((ln for ln in body.split(b"\n", 5)[:5] if ln.strip()), b"")
+        sample = body[: 1 << 16]
+        source = body
     else:
-        line_numbers = None
+        source = _BodySource(path, offset)
+    # The first data line decides the real field count (trailing delimiters).
+    first_nonempty = next((ln for ln in sample.split(b"\n", 50)[:50] if ln.strip()), b"")
     nfields = first_nonempty.rstrip(b"\r").count(header.delimiter.encode()) + 1 if first_nonempty else len(names)
     if nfields > len(names):
         names = names + [f"_extra{k}" for k in range(nfields - len(names))]
 
-    table, dropped = _read_body(body, names, mapping, layout, header.delimiter, path, first_line,
+    table, dropped = _read_body(source, sample, names, mapping, layout, header.delimiter, path, first_line,
                                 head.encoding, line_numbers, header.headers)
     for msg in dropped:
         meta.warn(msg)
@@ -243,7 +260,7 @@ def read_delimited(path: str | Path, layout: Layout, *, tz: str = "UTC", head: H
             if values.dtype == object:
                 values = pd.to_numeric(pd.Series(values), errors="coerce").to_numpy("float64")
         else:
-            values = arr.to_numpy(zero_copy_only=False)
+            values = arr  # Arrow strings: converted lazily and vectorised downstream
         cols[target] = SourceColumn(values, header.headers[idx], unit, spec)
     if layout.fixup is not None:
         layout.fixup(cols, meta)
@@ -277,7 +294,29 @@ def _prefilter(body: bytes, layout: Layout, first_line: int) -> tuple[bytes, np.
     return b"\n".join(keep) + b"\n", np.asarray(numbers, dtype=np.int64)
 
 
-def _read_body(body: bytes, names: list[str], mapping: dict, layout: Layout, delimiter: str, path: str,
+class _BodySource:
+    """The data part of a file: memory-mapped for pyarrow, bytes on demand
+    for the (rare) error paths."""
+
+    def __init__(self, path: str, offset: int):
+        self.path, self.offset = path, offset
+        self._bytes: bytes | None = None
+
+    def stream(self):
+        mm = pa.memory_map(self.path, "r")
+        mm.seek(self.offset)
+        return mm
+
+    @property
+    def bytes(self) -> bytes:
+        if self._bytes is None:
+            with open(self.path, "rb") as fh:
+                fh.seek(self.offset)
+                self._bytes = fh.read()
+        return self._bytes
+
+
+def _read_body(source, sample: bytes, names: list[str], mapping: dict, layout: Layout, delimiter: str, path: str,
                first_line: int, encoding: str, line_numbers, headers: list[str]) -> tuple[pa.Table, list[str]]:
     """pyarrow read of the mapped columns; bad rows are reported, not fatal
     when they are a truncated last line or a repeated header block."""
@@ -292,7 +331,8 @@ def _read_body(body: bytes, names: list[str], mapping: dict, layout: Layout, del
         invalid.append((row.number, row.text))
         return "skip"
 
-    decimal = _sniff_decimal(body[:200_000], delimiter)
+    decimal = _sniff_decimal(sample, delimiter)
+    body_bytes = (lambda: source.bytes) if isinstance(source, _BodySource) else (lambda: source)
     read_opts = pacsv.ReadOptions(column_names=names, encoding="utf8" if encoding.startswith("utf") else "latin1",
                                   block_size=1 << 24)
     parse_opts = pacsv.ParseOptions(delimiter=delimiter, quote_char='"', invalid_row_handler=on_invalid,
@@ -304,12 +344,15 @@ def _read_body(body: bytes, names: list[str], mapping: dict, layout: Layout, del
 
     dropped: list[str] = []
     try:
-        table = pacsv.read_csv(io.BytesIO(body) if len(body) < (1 << 20) else pa.py_buffer(body),
-                               read_options=read_opts, parse_options=parse_opts, convert_options=convert(types))
+        stream = source.stream() if isinstance(source, _BodySource) else pa.py_buffer(source)
+        table = pacsv.read_csv(stream, read_options=read_opts, parse_options=parse_opts,
+                               convert_options=convert(types))
     except pa.ArrowInvalid:
         # slow path: everything as text, then find the offending cells
-        table, dropped = _read_body_as_text(body, names, include, types, read_opts, parse_opts, convert, path,
-                                            first_line, line_numbers, headers, decimal)
+        invalid.clear()
+        table, dropped = _read_body_as_text(body_bytes(), names, include, types, read_opts, parse_opts, convert,
+                                            path, first_line, line_numbers, headers, decimal)
+    body = body_bytes() if invalid else b""
     for number, text in invalid[:20]:
         if number:
             lineno = first_line + number - 1

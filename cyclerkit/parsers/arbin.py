@@ -35,6 +35,7 @@ _COMMON = (
     Column("schedule_discharging_capacity_ah", (with_unit(rf"Discharge{_SEP}Capacity"),), "capacity", unit="Ah"),
     Column("schedule_charging_energy_wh", (with_unit(rf"Charge{_SEP}Energy"),), "energy", unit="Wh"),
     Column("schedule_discharging_energy_wh", (with_unit(rf"Discharge{_SEP}Energy"),), "energy", unit="Wh"),
+    Column("net_capacity_ah", (with_unit("Capacity"),), "capacity", unit="Ah"),
     Column("internal_resistance_ohm", (with_unit(rf"Internal{_SEP}Resistance"),), "resistance", unit="ohm"),
     Column("ac_internal_resistance_ohm", (with_unit("ACR"),), "resistance", unit="ohm"),
     Column("temperature_t1_celsius", (with_unit(r"Aux_Temperature_1"), with_unit(r"Temperature")),
