@@ -22,8 +22,11 @@ Algorithm (:func:`synthesize_procedure`)
 4. Per direction (discharge, charge) the levels get an affine correction
    I' = a + b I that restores the profile's charge (Ah) and mean-square
    current of that direction exactly; hence the total charge throughput, the
-   charge/discharge split and the RMS current match by construction unless a
-   level would change sign (then it is clipped and the error shows).
+   charge/discharge split and the RMS current match by construction.  A
+   level the correction would push across zero becomes a rest and the others
+   are re-matched; a direction with a single level cannot carry extra
+   mean-square, which is then handed to the other direction (total RMS
+   still exact).  Where neither is possible the error shows in the report.
 5. The matching errors against the full profile are computed from the final
    steps and compared with the stated tolerances.
 
@@ -198,6 +201,29 @@ def _affine_match(levels: np.ndarray, durs: np.ndarray, q_target: float, m_targe
     return mean_t + b * (levels - m1)
 
 
+def _match_direction(levels: np.ndarray, durs: np.ndarray, q_target: float, m_target: float,
+                     sgn: int) -> np.ndarray:
+    """Affine match of one direction's levels; a level the correction would
+    push across zero is set to 0 (a rest) and the others are re-matched."""
+    out = levels.astype(float).copy()
+    free = np.ones(out.size, bool)
+    for _ in range(out.size):
+        fixed = ~free
+        q = q_target - float(np.sum(durs[fixed] * out[fixed]))
+        m = m_target - float(np.sum(durs[fixed] * out[fixed] ** 2))
+        new = _affine_match(levels[free], durs[free], q, m)
+        bad = np.sign(new) != sgn
+        if not bad.any():
+            out[free] = new
+            break
+        idx = np.flatnonzero(free)[bad]
+        out[idx] = 0.0
+        free[idx] = False
+        if not free.any():
+            break
+    return out
+
+
 def synthesize_procedure(time_s: np.ndarray, duration_s: np.ndarray, current_A: np.ndarray,
                          phase: np.ndarray, *, min_pulse_s: float = 25.0,
                          min_pulse_source: str = "parameter", levels_per_group: int = 2,
@@ -300,23 +326,28 @@ def synthesize_procedure(time_s: np.ndarray, duration_s: np.ndarray, current_A: 
     # 4. affine correction per direction on the whole sequence
     levels = np.array([p[2] for p in plan] * blocks, float)
     durs = np.array(steps_dur * blocks, float)
-    for sgn in (-1, 1):
-        m = np.sign(levels) == sgn
-        if not m.any():
-            continue
+    # the direction with fewer distinct levels first: whatever mean-square it
+    # cannot reach (one level has no spread) is handed to the other direction,
+    # so the total RMS still matches while each direction keeps its charge
+    masks = {sgn: np.sign(levels) == sgn for sgn in (-1, 1)}
+    order = sorted((sgn for sgn in (-1, 1) if masks[sgn].any()),
+                   key=lambda sg: np.unique(levels[masks[sg]]).size)
+    carry = 0.0
+    for sgn in order:
+        m = masks[sgn]
         sel = np.sign(i) == sgn
         q_t = float(np.sum(i[sel] * d[sel]))
-        m_t = float(np.sum(i[sel] ** 2 * d[sel]))
-        new = _affine_match(levels[m], durs[m], q_t, m_t)
-        # never let a level cross zero (that would change the direction split)
-        levels[m] = np.where(np.sign(new) == sgn, new, sgn * 1e-3 * np.max(np.abs(new)))
+        m_t = float(np.sum(i[sel] ** 2 * d[sel])) + carry
+        levels[m] = _match_direction(levels[m], durs[m], q_t, m_t, sgn)
+        carry = m_t - float(np.sum(durs[m] * levels[m] ** 2))
     steps: list[Step] = []
     npb = len(plan)
     for b in range(blocks):
         if rest_steps[b] > 0:
             steps.append(Step("rest", 0.0, rest_steps[b], "standing"))
         for j, (code, _sgn, _lv, _d) in enumerate(plan):
-            steps.append(Step("current", float(levels[b * npb + j]), float(steps_dur[j]), PHASE_NAMES[code]))
+            val = float(levels[b * npb + j])
+            steps.append(Step("current" if val != 0 else "rest", val, float(steps_dur[j]), PHASE_NAMES[code]))
     steps = _merge_equal(steps)
     matching = match_report(i, d, steps, tolerances)
     matching["blocks"] = blocks
