@@ -1,0 +1,485 @@
+"""Linear (recursive) least-squares identification of the discretised n-RC
+ECM: the paper's alternative to the non-linear relaxation fit.
+
+Discrete model
+--------------
+With sampling interval ``dt`` and the current held over each interval
+(zero-order hold: ``I[n]`` flows from ``t_n`` to ``t_{n+1}``), the exact
+discretisation of METHOD.md section 2 (sign: current > 0 charges) is::
+
+    V[n]   = OCV + R0 I[n] + sum_k V_k[n]
+    V_k[n] = p_k V_k[n-1] + R_k (1 - p_k) I[n-1],     p_k = exp(-dt / tau_k)
+
+so the transfer function from current to overpotential is::
+
+    H(z) = R0 + sum_k c_k z^-1 / (1 - p_k z^-1),       c_k = R_k (1 - p_k)
+         = B(z) / A(z),   A(z) = prod_k (1 - p_k z^-1) = 1 + a_1 z^-1 + ... + a_n z^-n
+
+i.e. the ARX equation ``y[n] = -sum_j a_j y[n-j] + sum_{j=0..n} b_j I[n-j]``
+with ``y = V - OCV``.  Without a known OCV the equation is *differenced*
+(``dy[n] = y[n] - y[n-1]``), which removes the constant OCV exactly.  For a
+long CC step the OCV also moves, ``OCV[n] - OCV[n-1] = kappa I[n-1]``
+(``kappa = k dt / 3600``, k the OCV slope in V/Ah); then (``ocv_drift``) the
+differenced model is ``A(z) dV = beta(z) I`` with
+``beta(z) = B(z) (1 - z^-1) + kappa z^-1 A(z)`` (n + 2 coefficients, still
+linear in the unknowns), and B and kappa are recovered from beta by a small
+linear solve.
+
+Estimation: ordinary (equation-error) least squares, then a few
+instrumental-variable iterations in which the noise-free simulated output of
+the current estimate replaces the measured voltage in the autoregressive
+columns: plain LS is biased by measurement noise (badly so for poles close to
+1, tau >> dt), IV is not.
+
+Mapping back (partial fractions of B/A, :func:`scipy.signal.residuez`):
+``H(z) = sum_k r_k / (1 - p_k z^-1) + k0`` gives ``p_k`` (the roots of A),
+``c_k = r_k p_k``, ``R_k = c_k / (1 - p_k)``, ``tau_k = -dt / ln p_k`` and
+``R0 = k0 + sum_k r_k``.  Poles must be real and in (0, 1) for an RC
+interpretation; otherwise the result is flagged.  Standard errors of the
+physical parameters follow from the LS covariance by the delta method
+(numerical Jacobian of the mapping).
+
+The method is fast and needs no initial guess, so it is a useful
+cross-check of :mod:`cyclerkit.rc_fit`; with noisy, quantised data and
+tau2 >> dt it remains less accurate than the non-linear fit.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+import pandas as pd
+from scipy import signal
+
+from .errors import DataError
+
+
+@dataclass
+class ARXResult:
+    """Result of :func:`identify_arx`.
+
+    Attributes
+    ----------
+    n_rc : int
+    r0_ohm : float
+    r_ohm, tau_s, c_F : list of float
+        RC pairs ordered by increasing tau (NaN when the poles have no RC
+        interpretation).
+    stderr : dict
+        Standard errors (``r0``, ``r1``, ``tau1``, ...), NaN where unavailable.
+    ocv_V : float
+        OCV (given, or estimated from the simulated overpotential) at the end
+        of the window.
+    a, b : ndarray
+        ARX polynomial coefficients (``a[0] = 1``).
+    poles : ndarray
+    dt_s : float
+    rmse_mV : float
+        Simulation (not one-step-ahead) error of the identified model.
+    success : bool
+    message : str
+    resampled : bool
+        Whether the data were resampled to a uniform grid.
+    """
+
+    n_rc: int
+    r0_ohm: float
+    r_ohm: list[float]
+    tau_s: list[float]
+    c_F: list[float]
+    stderr: dict[str, float]
+    ocv_V: float
+    a: np.ndarray
+    b: np.ndarray
+    poles: np.ndarray
+    dt_s: float
+    rmse_mV: float
+    success: bool
+    message: str
+    resampled: bool = False
+    extra: dict[str, Any] = field(default_factory=dict)
+
+
+def uniform_grid(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarray, *,
+                 dt_s: float | None = None, tol: float = 0.01):
+    """Resample onto a uniform time grid when the sampling is not uniform.
+
+    The current is resampled zero-order-hold (the last logged value), the
+    voltage linearly.  Returns ``(t, i, v, dt, resampled)``.
+    """
+    t = np.asarray(time_s, dtype=float)
+    i = np.asarray(current_A, dtype=float)
+    v = np.asarray(voltage_V, dtype=float)
+    d = np.diff(t)
+    if dt_s is None:
+        pos = d[d > 0]
+        if not len(pos):
+            raise DataError("the window has no time progression: ARX needs sampled data")
+        dt_s = float(np.median(pos))
+    if len(d) and np.all(np.abs(d - dt_s) <= tol * dt_s):
+        return t, i, v, dt_s, False
+    tg = np.arange(t[0], t[-1] + 0.5 * dt_s, dt_s)
+    idx = np.clip(np.searchsorted(t, tg, side="right") - 1, 0, len(t) - 1)
+    return tg, i[idx], np.interp(tg, t, v), dt_s, True
+
+
+def _design(y: np.ndarray, u: np.ndarray, n: int, mode: str, y_inst: np.ndarray | None = None):
+    """Regression matrix, target and first row of the ARX equation.
+
+    ``mode``: ``"plain"`` (y = V - OCV: regress y[m] on -y[m-j], u[m-j]),
+    ``"diff"`` (regress dV[m] on -dV[m-j], dI[m-j], j = 0..n) or ``"drift"``
+    (dV[m] on -dV[m-j] and I[m-j], j = 0..n+1: the differenced model with an
+    OCV moving as k * charge, see :func:`_split_drift`).  ``y_inst`` replaces
+    the output in the autoregressive columns (instrumental variables).
+    """
+    if mode == "plain":
+        tgt = y
+        out = y if y_inst is None else y_inst
+        ins = [u]
+        lags_u = n + 1
+        start = n
+    else:
+        tgt = np.concatenate(([np.nan], np.diff(y)))
+        out = tgt if y_inst is None else np.concatenate(([np.nan], np.diff(y_inst)))
+        if mode == "diff":
+            ins = [np.concatenate(([np.nan], np.diff(u)))]
+            lags_u = n + 1
+        else:
+            ins = [u]
+            lags_u = n + 2
+        start = n + 1
+    m = len(tgt)
+    if m - start <= 2 * n + 4:
+        raise DataError(f"{m} samples are too few for a {n}-RC ARX identification")
+    cols = [-out[start - j:m - j] for j in range(1, n + 1)]
+    cols += [ins[0][start - j:m - j] for j in range(0, lags_u)]
+    return np.column_stack(cols), tgt[start:m], start
+
+
+def _split_drift(a: np.ndarray, beta: np.ndarray) -> tuple[np.ndarray, float]:
+    """From ``beta(z) = B(z)(1 - z^-1) + kappa z^-1 A(z)`` recover B and kappa."""
+    n = len(a) - 1
+    M = np.zeros((n + 2, n + 2))
+    for j in range(n + 2):
+        if j <= n:
+            M[j, j] = 1.0
+        if j >= 1:
+            M[j, j - 1] = -1.0
+            M[j, n + 1] = a[j - 1]
+    x = np.linalg.solve(M, beta)
+    return x[:n + 1], float(x[n + 1])
+
+
+def _theta_split(theta: np.ndarray, n: int, mode: str):
+    a = np.concatenate(([1.0], theta[:n]))
+    if mode == "drift":
+        b, kappa = _split_drift(a, theta[n:])
+    else:
+        b, kappa = theta[n:2 * n + 1], 0.0
+    return a, b, kappa
+
+
+def _simulate_output(theta: np.ndarray, n: int, mode: str, u: np.ndarray, y0: np.ndarray) -> np.ndarray | None:
+    """Noise-free model output (same variable as the regression's y), or None when unstable."""
+    a = np.concatenate(([1.0], theta[:n]))
+    if np.any(np.abs(np.roots(a)) >= 1.0) if n else False:
+        return None
+    if mode == "plain":
+        x = signal.lfilter(theta[n:], a, u)
+    elif mode == "diff":
+        dx = signal.lfilter(theta[n:], a, np.concatenate(([0.0], np.diff(u))))
+        x = y0[0] + np.cumsum(dx)
+    else:
+        dx = signal.lfilter(theta[n:], a, u)
+        x = y0[0] + np.cumsum(np.concatenate(([0.0], dx[1:])))
+    return x if np.all(np.isfinite(x)) else None
+
+
+def map_arx(a: np.ndarray, b: np.ndarray, dt_s: float) -> tuple[float, np.ndarray, np.ndarray, np.ndarray, str]:
+    """ARX polynomials -> (R0, R_k, tau_k, poles, message); NaN where the
+    poles are not real in (0, 1)."""
+    n = len(a) - 1
+    try:
+        r, p, k = signal.residuez(b, a)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        return np.nan, np.full(n, np.nan), np.full(n, np.nan), np.full(n, np.nan + 0j), f"mapping failed: {exc}"
+    k0 = float(np.real(k[0])) if len(k) else 0.0
+    msg = ""
+    if np.any(np.abs(np.imag(p)) > 1e-9 * np.maximum(np.abs(p), 1e-300)):
+        msg = "complex poles: no RC interpretation"
+    pr = np.real(p)
+    rr = np.real(r)
+    if not msg and np.any((pr <= 0) | (pr >= 1)):
+        msg = "a pole is outside (0, 1): no RC interpretation"
+    r0 = k0 + float(np.sum(rr))
+    c = rr * pr
+    with np.errstate(divide="ignore", invalid="ignore"):
+        rk = c / (1 - pr)
+        tau = -dt_s / np.log(pr)
+    if msg:
+        rk = np.full(n, np.nan)
+        tau = np.full(n, np.nan)
+    order = np.argsort(np.where(np.isfinite(tau), tau, np.inf))
+    return r0, rk[order], tau[order], p[order], msg
+
+
+def _theta_to_params(theta: np.ndarray, n: int, dt_s: float, mode: str = "diff") -> np.ndarray:
+    try:
+        a, b, _ = _theta_split(theta, n, mode)
+    except np.linalg.LinAlgError:
+        return np.full(2 * n + 1, np.nan)
+    r0, rk, tau, _, _ = map_arx(a, b, dt_s)
+    return np.concatenate(([r0], rk, tau))
+
+
+def identify_arx(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarray, *, n_rc: int = 2,
+                 ocv_V: float | np.ndarray | None = None, ocv_drift: bool = True,
+                 dt_s: float | None = None, iv_iterations: int = 3) -> ARXResult:
+    """Identify R0 and ``n_rc`` RC pairs by linear least squares on the ARX form.
+
+    Parameters
+    ----------
+    time_s, current_A, voltage_V : array
+        Window of data (s, A with > 0 = charge, V); resampled to a uniform
+        grid (:func:`uniform_grid`) when the sampling is not uniform.
+    n_rc : {1, 2, 3}
+    ocv_V : float or array, optional
+        Known OCV (scalar or per sample): then ``y = V - OCV`` is used
+        undifferenced.  Default: differenced equation, OCV not needed.
+    ocv_drift : bool
+        Model an OCV moving linearly with the charge drawn (differenced form
+        only; see the module docstring).
+    dt_s : float, optional
+        Grid interval for resampling (default: median interval).
+    iv_iterations : int
+        Instrumental-variable refinements after the least-squares start (0 =
+        plain equation-error least squares, the paper's method).
+
+    Returns
+    -------
+    ARXResult
+    """
+    if n_rc not in (1, 2, 3):
+        raise DataError(f"n_rc must be 1, 2 or 3, got {n_rc!r}")
+    t, i, v, dt, resampled = uniform_grid(time_s, current_A, voltage_V, dt_s=dt_s)
+    if np.ptp(i) <= 0:
+        raise DataError("the current does not change in the window: ARX identification needs a current step")
+    if ocv_V is None:
+        y = v
+        mode = "drift" if ocv_drift else "diff"
+    else:
+        o = np.asarray(ocv_V, dtype=float)
+        if o.ndim and len(o) != len(np.asarray(time_s)):
+            raise DataError("ocv_V must be a scalar or have one value per sample")
+        y = v - (np.interp(t, np.asarray(time_s, dtype=float), o) if o.ndim else float(o))
+        mode = "plain"
+    Phi, Y, start = _design(y, i, n_rc, mode)
+    scale = np.maximum(np.sqrt(np.mean(Phi ** 2, axis=0)), 1e-300)
+    theta = np.linalg.lstsq(Phi / scale, Y, rcond=None)[0] / scale
+    used = "least squares"
+    # instrumental variables: the noise-free simulated output replaces the measured
+    # one in the autoregressive columns, which removes the noise bias of equation-error LS
+    for _ in range(iv_iterations):
+        x = _simulate_output(theta, n_rc, mode, i, y)
+        if x is None:
+            break
+        Z, _, _ = _design(y, i, n_rc, mode, y_inst=x)
+        try:
+            th_iv = np.linalg.solve((Z / scale).T @ (Phi / scale), (Z / scale).T @ Y) / scale
+        except np.linalg.LinAlgError:
+            break
+        if not np.all(np.isfinite(th_iv)):
+            break
+        theta = th_iv
+        used = f"instrumental variables ({iv_iterations} iterations)"
+    resid = Y - Phi @ theta
+    dof = max(len(Y) - len(theta), 1)
+    s2 = float(resid @ resid) / dof
+    try:
+        cov = s2 * np.linalg.inv((Phi / scale).T @ (Phi / scale)) / np.outer(scale, scale)
+    except np.linalg.LinAlgError:
+        cov = np.full((len(theta), len(theta)), np.nan)
+    try:
+        a, b, kappa = _theta_split(theta, n_rc, mode)
+    except np.linalg.LinAlgError:
+        a, b, kappa = np.concatenate(([1.0], theta[:n_rc])), np.full(n_rc + 1, np.nan), 0.0
+    r0, rk, tau, poles, msg = map_arx(a, b, dt)
+    # delta-method standard errors of (R0, R_k, tau_k)
+    names = ["r0"] + [f"r{k + 1}" for k in range(n_rc)] + [f"tau{k + 1}" for k in range(n_rc)]
+    stderr = {nm: np.nan for nm in names}
+    if not msg and np.all(np.isfinite(cov)):
+        base = np.concatenate(([r0], rk, tau))
+        nt = len(theta)
+        J = np.zeros((len(base), nt))
+        for j in range(nt):
+            h = 1e-6 * max(abs(theta[j]), 1e-8)
+            th = theta.copy()
+            th[j] += h
+            J[:, j] = (_theta_to_params(th, n_rc, dt, mode) - base) / h
+        cp = J @ cov @ J.T
+        stderr = {nm: float(np.sqrt(max(cp[k, k], 0.0))) for k, nm in enumerate(names)}
+    # simulation error of the identified model (OCV offset and drift by LS)
+    y_sim = signal.lfilter(b, a, i) if np.all(np.isfinite(b)) else np.full(len(i), np.nan)
+    q = np.concatenate(([0.0], np.cumsum(i[:-1] * dt))) / 3600.0
+    if mode != "plain":
+        X = np.column_stack((np.ones_like(q), q)) if mode == "drift" else np.ones((len(q), 1))
+        if not np.all(np.isfinite(y_sim)):
+            X = X[:0]
+        if len(X):
+            coef, *_ = np.linalg.lstsq(X, v - y_sim, rcond=None)
+            ocv_curve = X @ coef
+            ocv_end = float(ocv_curve[-1])
+            err = v - y_sim - ocv_curve
+        else:
+            ocv_end, err = np.nan, np.full(len(v), np.nan)
+    else:
+        o = np.asarray(ocv_V, dtype=float)
+        ocv_end = float(o[-1]) if o.ndim else float(o)
+        err = y - y_sim
+    rmse = float(np.sqrt(np.mean(err ** 2)) * 1e3) if np.all(np.isfinite(err)) else np.nan
+    c_f = (tau / rk).tolist() if not msg else [np.nan] * n_rc
+    success = not msg and np.isfinite(r0) and r0 > 0 and np.all(rk > 0)
+    if not msg and not success:
+        msg = "a resistance came out non-positive"
+    return ARXResult(n_rc=n_rc, r0_ohm=float(r0), r_ohm=[float(x) for x in rk], tau_s=[float(x) for x in tau],
+                     c_F=[float(x) for x in c_f], stderr=stderr, ocv_V=ocv_end, a=a, b=b, poles=poles,
+                     dt_s=float(dt), rmse_mV=rmse, success=bool(success),
+                     message=(msg or "identified; poles real in (0, 1)") + f" [{used}]", resampled=resampled,
+                     extra={"theta": theta, "theta_cov": cov, "mode": mode,
+                            "ocv_slope_V_per_Ah": kappa * 3600.0 / dt if mode == "drift" else 0.0})
+
+
+@dataclass
+class RLSResult:
+    """Result of :func:`recursive_least_squares`.
+
+    Attributes
+    ----------
+    time_s : ndarray
+        Grid times (uniform).
+    theta : ndarray, shape (N, p)
+        ARX coefficient estimate after each sample (NaN before the first
+        update).
+    params : DataFrame
+        Mapped trajectory every ``map_every`` samples: ``time_s``, ``r0_ohm``,
+        ``r1_ohm``, ``tau1_s``, ... (NaN where the poles have no RC meaning).
+    final : ARXResult-like dict
+        ``r0_ohm``, ``r_ohm``, ``tau_s`` of the last estimate.
+    forgetting : float
+    dt_s : float
+    """
+
+    time_s: np.ndarray
+    theta: np.ndarray
+    params: pd.DataFrame
+    final: dict[str, Any]
+    forgetting: float
+    dt_s: float
+
+
+def recursive_least_squares(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarray, *,
+                            n_rc: int = 2, forgetting: float = 0.999, delta: float = 1e4,
+                            ocv_drift: bool = False, map_every: int = 10,
+                            theta0: np.ndarray | None = None) -> RLSResult:
+    """Recursive least squares with exponential forgetting on the differenced
+    ARX equation of :func:`identify_arx` (the paper's on-line formulation).
+
+    Standard RLS update (lambda = ``forgetting``)::
+
+        K = P phi / (lambda + phi' P phi)
+        theta <- theta + K (y - phi' theta)
+        P <- (P - K phi' P) / lambda
+
+    with regressors scaled to unit RMS (P0 = ``delta`` x identity in the
+    scaled space).  Cost is O(p^2) per sample in a Python loop (p = 2n+1 or
+    2n+2 parameters): about 10^5 samples per second.
+
+    Returns
+    -------
+    RLSResult
+    """
+    if not 0 < forgetting <= 1:
+        raise DataError(f"forgetting must be in (0, 1], got {forgetting!r}")
+    t, i, v, dt, _ = uniform_grid(time_s, current_A, voltage_V)
+    mode = "drift" if ocv_drift else "diff"
+    Phi, Y, offset = _design(v, i, n_rc, mode)
+    scale = np.maximum(np.sqrt(np.mean(Phi ** 2, axis=0)), 1e-300)
+    X = Phi / scale
+    p = X.shape[1]
+    th = np.zeros(p) if theta0 is None else np.asarray(theta0, dtype=float) * scale
+    P = np.eye(p) * delta
+    out = np.full((len(t), p), np.nan)
+    lam = float(forgetting)
+    for n in range(len(Y)):
+        phi = X[n]
+        Pphi = P @ phi
+        k = Pphi / (lam + phi @ Pphi)
+        th = th + k * (Y[n] - phi @ th)
+        P = (P - np.outer(k, Pphi)) / lam
+        out[n + offset] = th / scale
+    rows = []
+    for n in range(offset, len(t), max(int(map_every), 1)):
+        vals = _theta_to_params(out[n], n_rc, dt, mode)
+        rows.append([t[n]] + vals.tolist())
+    cols = ["time_s", "r0_ohm"] + [f"r{k + 1}_ohm" for k in range(n_rc)] + [f"tau{k + 1}_s" for k in range(n_rc)]
+    params = pd.DataFrame(rows, columns=cols)
+    last = _theta_to_params(out[-1], n_rc, dt, mode)
+    final = {"r0_ohm": float(last[0]), "r_ohm": last[1:n_rc + 1].tolist(), "tau_s": last[n_rc + 1:].tolist()}
+    return RLSResult(time_s=t, theta=out, params=params, final=final, forgetting=lam, dt_s=dt)
+
+
+def fit_all(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, n_rc: int = 2, *,
+            pre_rest_samples: int = 20, ocv_drift: bool = True) -> pd.DataFrame:
+    """ARX identification of every analysable pulse/rest, with the same
+    parameter columns as :func:`cyclerkit.rc_fit.fit_all` for comparison.
+
+    Each window runs from up to ``pre_rest_samples`` samples of the rest
+    before the pulse to the end of the rest after it, resampled to its median
+    sampling interval.  ``bic_n*`` and ``n_rc_supported`` are NaN / 0 (no
+    model comparison here); ``rmse_mV`` is the simulation error.
+    """
+    from .rc_fit import analysable_rests, relaxation_window
+    ks = analysable_rests(steps)
+    if not len(ks):
+        raise DataError("no rest directly follows a CC step or pulse: ARX identification needs pulses "
+                        "followed by rests")
+    t = df["test_time_second"].to_numpy(dtype=float)
+    v = df["voltage_volt"].to_numpy(dtype=float)
+    i = np.nan_to_num(df["current_ampere"].to_numpy(dtype=float))
+    rows = []
+    for k in ks:
+        w = relaxation_window(df, steps, int(k))
+        a_l = int(steps["start_row"].iloc[k - 1])
+        a = max(int(steps["start_row"].iloc[k - 2]) if k >= 2 else a_l, a_l - pre_rest_samples)
+        b = int(steps["stop_row"].iloc[k])
+        row: dict[str, Any] = {"step": int(steps["step"].iloc[k]), "soc": float(soc[b - 1]),
+                               "direction": "charge" if w["current_A"] > 0 else "discharge",
+                               "pulse_current_A": w["current_A"], "pulse_duration_s": w["pulse_duration_s"],
+                               "rest_s": w["rest_s"], "n_rc": n_rc}
+        try:
+            res = identify_arx(t[a:b], i[a:b], v[a:b], n_rc=n_rc, ocv_drift=ocv_drift)
+            msg = res.message
+        except DataError as exc:
+            res, msg = None, str(exc)
+        for kk in range(1, max(n_rc, 2) + 1):
+            have = res is not None and kk <= n_rc
+            row[f"r{kk}_ohm"] = res.r_ohm[kk - 1] if have else np.nan
+            row[f"r{kk}_stderr_ohm"] = res.stderr.get(f"r{kk}", np.nan) if have else np.nan
+            row[f"tau{kk}_s"] = res.tau_s[kk - 1] if have else np.nan
+            row[f"tau{kk}_stderr_s"] = res.stderr.get(f"tau{kk}", np.nan) if have else np.nan
+            row[f"c{kk}_F"] = res.c_F[kk - 1] if have else np.nan
+        row["ocv_V"] = res.ocv_V if res is not None else np.nan
+        row["rmse_mV"] = res.rmse_mV if res is not None else np.nan
+        row["at_bound"] = ""
+        row["success"] = bool(res.success) if res is not None else False
+        row["message"] = msg
+        row["r0_ohm"] = res.r0_ohm if res is not None else np.nan
+        row["r0_stderr_ohm"] = res.stderr.get("r0", np.nan) if res is not None else np.nan
+        for nn in (1, 2, 3):
+            row[f"bic_n{nn}"] = np.nan
+        row["n_rc_supported"] = 0
+        row["dt_s"] = res.dt_s if res is not None else np.nan
+        row["method"] = "arx"
+        rows.append(row)
+    return pd.DataFrame(rows)
