@@ -119,16 +119,34 @@ def to_unix(naive: pd.DatetimeIndex, tz: str) -> np.ndarray:
     return ns / 1e9
 
 
+def _encode(values) -> tuple[np.ndarray, list]:
+    """Dictionary-encode text values: per-row codes (-1 for empty) and the
+    trimmed distinct values.  Trimming the few distinct values, not every
+    row, keeps this cheap on millions of rows."""
+    if isinstance(values, pa.ChunkedArray):
+        values = values.combine_chunks()
+    if not isinstance(values, pa.Array):
+        values = pa.array(np.asarray(values, dtype=object), type=pa.string(), from_pandas=True)
+    if pa.types.is_dictionary(values.type):
+        enc = values
+    else:
+        enc = pc.dictionary_encode(values)
+    codes = enc.indices.fill_null(-1).to_numpy(zero_copy_only=False).astype(np.int64)
+    raw = [("" if u is None else str(u)).strip(" \t\r\"'") for u in enc.dictionary.to_pylist()]
+    # distinct raw values may trim to the same label: merge them
+    labels = list(dict.fromkeys(u for u in raw if u))
+    pos = {u: k for k, u in enumerate(labels)}
+    remap = np.array([pos.get(u, -1) for u in raw] + [-1], dtype=np.int64)
+    return remap[codes], labels
+
+
 def _state_codes(states, rule: StateSign) -> tuple[np.ndarray, dict[str, str]]:
     """+1 charge, -1 discharge, 0 rest, NaN other, per row (vectorised via
     the few unique state values)."""
-    enc = pc.dictionary_encode(as_text(states))
-    codes = enc.indices.to_numpy(zero_copy_only=False)
-    uniques = enc.dictionary.to_pylist()
+    codes, uniques = _encode(states)
     mapping: dict[str, str] = {}
     val = np.full(len(uniques) + 1, np.nan)
     for k, u in enumerate(uniques):
-        u = str(u)
         if any(re.fullmatch(p, u, flags=re.IGNORECASE) for p in rule.charge):
             val[k], mapping[u] = 1.0, "charge"
         elif any(re.fullmatch(p, u, flags=re.IGNORECASE) for p in rule.discharge):
@@ -137,16 +155,13 @@ def _state_codes(states, rule: StateSign) -> tuple[np.ndarray, dict[str, str]]:
             val[k], mapping[u] = 0.0, "rest"
         else:
             mapping[u] = "other"
-    if enc.null_count:
-        codes = np.where(enc.indices.is_null().to_numpy(zero_copy_only=False), len(uniques), codes)
-    return val[codes.astype(np.int64)], mapping
+    return val[codes], mapping
 
 
 def categorical(values) -> pd.Categorical:
     """Categorical of trimmed text values (Arrow dictionary encoding)."""
-    enc = pc.dictionary_encode(as_text(values))
-    codes = enc.indices.fill_null(-1).to_numpy(zero_copy_only=False).astype(np.int64)
-    return pd.Categorical.from_codes(codes, categories=pd.Index(enc.dictionary.to_pylist(), dtype=object))
+    codes, labels = _encode(values)
+    return pd.Categorical.from_codes(codes, categories=pd.Index(labels, dtype=object))
 
 
 def apply_sign(current: np.ndarray, states: np.ndarray | None, layout: Layout,
@@ -161,6 +176,7 @@ def apply_sign(current: np.ndarray, states: np.ndarray | None, layout: Layout,
         meta.source_current_sign = f"signed, positive = charge ('{header}')"
         return current
     code, mapping = _state_codes(states, layout.sign)
+    meta.extra["_state_code"] = code
     loaded = np.abs(current) > 0
     chg = loaded & (code == 1.0)
     dch = loaded & (code == -1.0)
@@ -326,8 +342,8 @@ def build_record(cols: dict[str, SourceColumn], layout: Layout, meta: RecordMeta
     cur_sc = cols["current_ampere"]
     out["current_ampere"] = apply_sign(np.asarray(out["current_ampere"], dtype="float64"), states, layout,
                                        meta, cur_sc.header, state_header)
-    if states is not None and "step_type" not in cols and layout.sign is not None:
-        code, _ = _state_codes(states, layout.sign)
+    code = meta.extra.pop("_state_code", None)
+    if code is not None and "step_type" not in cols:
         out["step_type"] = _step_type_from_states(code)
     for target, sc in cols.items():
         if sc.spec.kind == "str" and not target.startswith("_"):
@@ -364,27 +380,36 @@ def _datetime_to_unix(sc: SourceColumn, layout: Layout, meta: RecordMetadata, tz
     path = meta.source_path
     formats = layout.datetime_formats or ("%Y-%m-%d %H:%M:%S", "%Y-%m-%dT%H:%M:%S")
     meta.timezone = tz
-    arr = as_text(sc.values)
-    valid_mask = arr.is_valid().to_numpy(zero_copy_only=False)
+    raw = sc.values.combine_chunks() if isinstance(sc.values, pa.ChunkedArray) else sc.values
+    if not isinstance(raw, pa.Array):
+        raw = pa.array(np.asarray(raw, dtype=object), type=pa.string(), from_pandas=True)
+    valid_mask = raw.is_valid().to_numpy(zero_copy_only=False)
     if not valid_mask.any():
-        return np.full(len(arr), np.nan)
+        return np.full(len(raw), np.nan)
     idx = np.flatnonzero(valid_mask)
-    first_val = arr[int(idx[0])].as_py()
-    time_only = bool(re.fullmatch(r"\d{1,2}:\d{2}:\d{2}(?:\.\d+)?(?:\s*[AP]M)?", str(first_val), re.I))
+    def value(k: int) -> str:
+        return str(raw[k].as_py()).strip(" \t\r\"'")
+    # only the ends are needed when the test time is trusted; trim lazily
+    arr = None
+    first_val = value(int(idx[0]))
+    time_only = bool(re.fullmatch(r"\d{1,2}:\d{2}:\d{2}(?:\.\d+)?(?:\s*[AP]M)?", first_val, re.I))
     if time_only:
         if date_hint is None:
             meta.warn(f"column '{sc.header}' holds times without a date and the preamble has no test date: "
                       "no Unix time")
             return np.full(len(arr), np.nan)
-        arr = pc.binary_join_element_wise(date_hint.strftime("%m/%d/%Y"), arr, " ")
+        prefix = date_hint.strftime("%m/%d/%Y ")
+        full = pc.binary_join_element_wise(prefix, as_text(raw), "")
+        value_plain = value
+        value = lambda k: prefix + value_plain(k)  # noqa: E731
         formats = ("%m/%d/%Y %H:%M:%S", "%m/%d/%Y %H:%M:%S.%f", "%m/%d/%Y %I:%M:%S %p")
         meta.conversions.append(f"'{sc.header}' holds times only: date {date_hint.isoformat()} taken from the preamble")
     if test_time is not None and np.isfinite(test_time).any():
         i0, i1 = int(idx[0]), int(idx[-1])
-        ends, fmt = parse_datetime(np.array([arr[i0].as_py(), arr[i1].as_py()], dtype=object), formats,
+        ends, fmt = parse_datetime(np.array([value(i0), value(i1)], dtype=object), formats,
                                    path=path, column=sc.header)
         if ends.isna().any():
-            raise ParseError(path, f"cannot parse timestamp {arr[i0].as_py()!r} with format {fmt!r}",
+            raise ParseError(path, f"cannot parse timestamp {value(i0)!r} with format {fmt!r}",
                              line=line_of(i0), column=sc.header)
         u = to_unix(ends, tz)
         t0 = u[0] - test_time[i0]
@@ -409,6 +434,7 @@ def _datetime_to_unix(sc: SourceColumn, layout: Layout, meta: RecordMetadata, tz
                 return u[0] - test_time[i0] + test_time
         meta.warn(f"wall clock '{sc.header}' and test time disagree by {drift:.1f} s over the test: "
                   "unix_time_second taken from every timestamp")
+    arr = full if time_only else as_text(raw)
     naive, fmt = parse_datetime(arr, formats, path=path, column=sc.header)
     if time_only:
         # a time-only column rolls over at midnight: add a day at every backwards jump

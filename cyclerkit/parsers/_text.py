@@ -303,9 +303,11 @@ class _BodySource:
         self._bytes: bytes | None = None
 
     def stream(self):
-        mm = pa.memory_map(self.path, "r")
-        mm.seek(self.offset)
-        return mm
+        # memory-mapped: the fastest source for pyarrow's parallel reader; the
+        # mapped pages are the page cache, not heap allocations
+        f = pa.memory_map(self.path, "r")
+        f.seek(self.offset)
+        return f
 
     @property
     def bytes(self) -> bytes:
@@ -334,7 +336,7 @@ def _read_body(source, sample: bytes, names: list[str], mapping: dict, layout: L
     decimal = _sniff_decimal(sample, delimiter)
     body_bytes = (lambda: source.bytes) if isinstance(source, _BodySource) else (lambda: source)
     read_opts = pacsv.ReadOptions(column_names=names, encoding="utf8" if encoding.startswith("utf") else "latin1",
-                                  block_size=1 << 24)
+                                  block_size=1 << 22)
     parse_opts = pacsv.ParseOptions(delimiter=delimiter, quote_char='"', invalid_row_handler=on_invalid,
                                     ignore_empty_lines=True, newlines_in_values=False)
 

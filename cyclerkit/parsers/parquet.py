@@ -28,7 +28,9 @@ def write_parquet(df: pd.DataFrame, meta: RecordMetadata | None, path: str | Pat
         md[META_KEY] = meta.to_json().encode()
     table = table.replace_schema_metadata(md)
     with atomic_path(path) as tmp:
-        pq.write_table(table, tmp, compression="zstd")
+        # lz4: decodes several times faster than zstd at a similar size for
+        # these smooth float columns; the cache is read far more than written
+        pq.write_table(table, tmp, compression="lz4")
     return Path(path)
 
 
@@ -44,11 +46,12 @@ def read_parquet(path: str | Path) -> tuple[pd.DataFrame, RecordMetadata]:
         meta = RecordMetadata.from_dict(json.loads(md[META_KEY]))
     else:
         meta = RecordMetadata(source_path=str(path), format="bdf_parquet")
-    df = table.to_pandas()
     inverse = {v: k for k, v in PREFERRED_LABELS.items()}
-    df = df.rename(columns={c: inverse[c] for c in df.columns if c in inverse})
-    missing = [c for c in REQUIRED if c not in df.columns]
+    table = table.rename_columns([inverse.get(c, c) for c in table.column_names])
+    missing = [c for c in REQUIRED if c not in table.column_names]
     if missing:
         raise ParseError(str(path), f"Parquet file lacks the required BDF column(s) {missing}")
     meta.extra["read_from"] = str(path)
-    return canonical_order(df), meta
+    if META_KEY in md:  # our own file: already canonical, skip the reordering copy
+        return table.to_pandas(split_blocks=True, self_destruct=True), meta
+    return canonical_order(table.to_pandas(split_blocks=True, self_destruct=True)), meta
