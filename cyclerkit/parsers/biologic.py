@@ -169,6 +169,10 @@ def _spec(target: str, base: Column, **changes) -> Column:
 
 
 def _as_float(values: np.ndarray) -> np.ndarray:
+    try:  # fast path: plain numbers with a decimal point
+        return np.asarray(values).astype("float64")
+    except (TypeError, ValueError):
+        pass
     s = pd.Series(values, dtype="string").str.strip()
     head = s.dropna().head(20)
     if head.str.contains(",", regex=False).any() and not head.str.contains(".", regex=False).any():
@@ -287,15 +291,18 @@ def _check_oxred(current: np.ndarray, oxred: np.ndarray, header: str, meta: Reco
                   "the current's own sign was kept (positive = oxidation = charge)")
 
 
+_STEP_LABELS = np.array(["OTHER", "CC_CHG", "CC_DCH", "CV_CHG", "CV_DCH", "REST", "EIS"], dtype=object)
+
+
 def _step_types(mode: np.ndarray, current: np.ndarray, eis: np.ndarray | None) -> np.ndarray:
-    chg = current > 0
-    out = np.full(mode.size, "OTHER", dtype=object)
-    out[mode == 1] = np.where(chg[mode == 1], "CC_CHG", "CC_DCH")
-    out[mode == 2] = np.where(chg[mode == 2], "CV_CHG", "CV_DCH")
-    out[mode == 3] = "REST"
+    dch = (current <= 0).astype(np.int8)
+    code = np.zeros(mode.size, dtype=np.int8)
+    code = np.where(mode == 1, 1 + dch, code)
+    code = np.where(mode == 2, 3 + dch, code)
+    code = np.where(mode == 3, 5, code)
     if eis is not None:
-        out[eis] = "EIS"
-    return out
+        code = np.where(eis, 6, code)
+    return _STEP_LABELS[code]
 
 
 def read_biologic_mpt(path, *, tz: str = "UTC"):
