@@ -286,8 +286,8 @@ class CellModel:
         # faster than row gathers on strided views
         self._tau_tab = np.ascontiguousarray(np.stack([pad(t).ravel() for t in self.tau_s])
                                              if n else np.empty((0, self._ntp * self._nsp)))
-        self._lnr_tab = np.ascontiguousarray(np.stack([pad(np.log(self.r0_ohm)).ravel()]
-                                                      + [pad(np.log(r)).ravel() for r in self.r_ohm]))
+        self._r_tab = np.ascontiguousarray(np.stack([pad(self.r0_ohm).ravel()]
+                                                    + [pad(r).ravel() for r in self.r_ohm]))
         self._ocv_tab = np.ascontiguousarray(np.stack([pad(self.ocv_V).ravel(), pad(ocv_c).ravel(),
                                                        pad(ocv_d).ravel()]))
         self._ea = np.array([self.ea_J_per_mol.get("r0", 0.0)]
@@ -342,51 +342,92 @@ class CellModel:
         extra = 1.0 / (T + KELVIN) - xc
         return j, wl, wg, extra
 
-    def _bilinear(self, tab: np.ndarray, i, ws, j, wt) -> np.ndarray:
-        """Interpolate every row of a (k, nT*nSOC) column-major table at the
-        per-sample SOC bracket (i, ws) and temperature bracket (j, wt);
-        returns (k, N)."""
+    def _soc_rows(self, tab: np.ndarray, i, ws, j):
+        """SOC-interpolate every column of a (k, nT*nSOC) column-major table
+        on the two temperature rows bracketing each sample: returns
+        ``(lo, hi)``, each (k, N); ``hi`` is None for a single-temperature
+        model."""
         nsp = self._nsp
-        out = np.empty((tab.shape[0], i.size))
-        if tab.shape[0] == 0:
-            return out
-        base = j * nsp + i if self.temperatures_C.size > 1 else i
+        k = tab.shape[0]
+        multi_t = self.temperatures_C.size > 1
+        lo = np.empty((k, i.size))
+        hi = np.empty((k, i.size)) if multi_t else None
+        if k == 0:
+            return lo, hi
+        base = j * nsp + i if multi_t else i
         b1 = base + 1
-        if self.temperatures_C.size > 1:
+        if multi_t:
             b2 = base + nsp
             b3 = b2 + 1
-        for c in range(tab.shape[0]):
+        for c in range(k):
             col = tab[c]
             a = col.take(base)
-            lo = col.take(b1)
-            lo -= a
-            lo *= ws
-            lo += a
-            if self.temperatures_C.size > 1:
+            v = col.take(b1)
+            v -= a
+            v *= ws
+            v += a
+            lo[c] = v
+            if multi_t:
                 a = col.take(b2)
-                hi = col.take(b3)
-                hi -= a
-                hi *= ws
-                hi += a
-                hi -= lo
-                hi *= wt
-                lo += hi
-            out[c] = lo
-        return out
+                v = col.take(b3)
+                v -= a
+                v *= ws
+                v += a
+                hi[c] = v
+        return lo, hi
 
-    def _dynamic(self, i, ws, T) -> tuple[np.ndarray, np.ndarray]:
-        """(tau (n_rc, N), R (1 + n_rc, N)) at the SOC bracket (i, ws) and T."""
-        j, wl, wg, extra = self._temp_index(T)
-        tau = self._bilinear(self._tau_tab, i, ws, j, wl)
-        lnr = self._bilinear(self._lnr_tab, i, ws, j, wg)
-        if np.any(self._ea != 0):
-            lnr += (self._ea / R_GAS)[:, None] * extra[None, :]
-        return tau, np.exp(lnr, out=lnr)
+    def _linear_in_t(self, tab, i, ws, tidx) -> np.ndarray:
+        """Columns interpolated linearly in SOC and in T, (k, N)."""
+        j, wl, _, _ = tidx
+        lo, hi = self._soc_rows(tab, i, ws, j)
+        if hi is not None:
+            hi -= lo
+            hi *= wl
+            lo += hi
+        return lo
 
-    def _ocv_cols(self, i, ws, T) -> np.ndarray:
+    def _dynamic(self, i, ws, T, with_slope: bool = False, tidx=None):
+        """(tau (n_rc, N), R (1 + n_rc, N)) at the SOC bracket (i, ws) and T;
+        with *with_slope* also d ln R / dT (1 + n_rc, N), 1/K.
+
+        R is linear in SOC on each table row and ln R linear in 1/T between
+        rows (Arrhenius beyond the range where an Ea is given)."""
+        tidx = self._temp_index(T) if tidx is None else tidx
+        j, wl, wg, extra = tidx
+        tau = self._linear_in_t(self._tau_tab, i, ws, tidx)
+        lo, hi = self._soc_rows(self._r_tab, i, ws, j)
+        has_ea = bool(np.any(self._ea != 0))
+        ea = (self._ea / R_GAS)[:, None]
+        if hi is not None:
+            g = np.log(hi / lo)
+            expo = g * wg
+            if has_ea:
+                expo += ea * extra
+            R = lo * np.exp(expo)
+        else:
+            g = None
+            R = lo * np.exp(ea * extra) if has_ea else lo
+        if not with_slope:
+            return tau, R
+        # d lnR/dT = d lnR/dx * dx/dT with x = 1/T_K: inside the table range
+        # from the bracketing rows, outside from Ea (zero where clamped)
+        x = 1.0 / (np.asarray(T, dtype=float) + KELVIN)
+        dxdT = -x * x
+        if g is not None:
+            inside = extra == 0.0
+            width = self._x_p[j + 1] - self._x_p[j]
+            slope = g * np.where(inside, 1.0 / width, 0.0)[None, :]
+            if has_ea:
+                slope += ea * (~inside)[None, :]
+        else:
+            slope = np.broadcast_to(ea, R.shape).copy()
+        slope *= dxdT[None, :]
+        return tau, R, slope
+
+    def _ocv_cols(self, i, ws, T, tidx=None) -> np.ndarray:
         """(3, N): mean, charge and discharge OCV."""
-        j, wl, _, _ = self._temp_index(T)
-        return self._bilinear(self._ocv_tab, i, ws, j, wl)
+        tidx = self._temp_index(T) if tidx is None else tidx
+        return self._linear_in_t(self._ocv_tab, i, ws, tidx)
 
     # --------------------------------------------------------------- lookup
     def lookup(self, soc, temperature_C=25.0) -> dict[str, np.ndarray]:
@@ -721,16 +762,20 @@ def _ltv_response(inc: np.ndarray, drive: np.ndarray, x0: float) -> np.ndarray:
     bid = np.floor(L * (1.0 / _BLOCK)).astype(np.int64)
     starts = np.flatnonzero(np.concatenate(([True], bid[1:] != bid[:-1])))
     ends = np.concatenate((starts[1:] - 1, [n - 1]))
-    E = np.exp(L - np.repeat(L[starts], ends - starts + 1))
-    terms = np.empty(n)
-    terms[0] = 0.0
-    np.multiply(g, E[1:], out=terms[1:])
-    terms[starts] = 0.0
     xs = float(x0)
     for s, e in zip(starts.tolist(), ends.tolist()):
-        seg = np.cumsum(terms[s:e + 1])
+        # exponents relative to the block start, summed afresh so that the
+        # precision does not degrade with the global cumulative sum
+        m = e - s + 1
+        rel = np.empty(m)
+        rel[0] = 0.0
+        np.cumsum(inc[s:e], out=rel[1:])
+        E = np.exp(rel)
+        seg = np.empty(m)
+        seg[0] = 0.0
+        np.cumsum(g[s:e] * E[1:], out=seg[1:])
         seg += xs
-        np.divide(seg, E[s:e + 1], out=x[s:e + 1])
+        np.divide(seg, E, out=x[s:e + 1])
         if e + 1 < n:
             xs = math.exp(-inc[e]) * x[e] + g[e]
     return x
@@ -891,16 +936,40 @@ def simulate(model: CellModel, time_s, current_A, *, soc0: float, temperature0_C
     temp = np.full(n, T0)
     vrc = np.zeros((nrc, n))
     iterations = 0
+    newton = thermal_on and model._t_dependent
     while True:
         iterations += 1
-        tau, R = model._dynamic(i_s, w_s, temp)
+        if newton:
+            tau, R, dlnr = model._dynamic(i_s, w_s, temp, with_slope=True)
+        else:
+            tau, R = model._dynamic(i_s, w_s, temp)
         heat = i_d * i_d * R[0]
+        if newton:
+            beta = heat * dlnr[0]
         for k in range(nrc):
             vrc[k] = _ltv_response(dt / tau[k, :-1], R[k + 1, :-1] * i_d[:-1], v0[k])
-            heat += vrc[k] * vrc[k] / R[k + 1]
+            hk = vrc[k] * vrc[k] / R[k + 1]
+            heat += hk
+            if newton:
+                beta += hk * dlnr[k + 1]
         if not thermal_on:
             break
-        new = _ltv_response(inc_t, ta[:-1] + rt * heat[:-1], T0)
+        if newton:
+            # Newton step on the electro-thermal fixed point: heat linearised
+            # in T around the current trajectory (RC heat taken as scaling
+            # with its resistance), which turns the thermal update into
+            # another linear recursion; the fixed point is unchanged, only
+            # convergence is faster (strong coupling at low temperature).
+            a = np.exp(-inc_t)
+            one_a = 1.0 - a
+            a_new = a + one_a * rt * beta[:-1]
+            np.clip(a_new, 0.05 * a, 1.0 - 0.05 * one_a, out=a_new)
+            b = one_a * (ta[:-1] + rt * (heat[:-1] - beta[:-1] * temp[:-1]))
+            with np.errstate(divide="ignore", invalid="ignore"):
+                drive = np.where(a_new < 1.0, b / (1.0 - a_new), temp[:-1])
+            new = _ltv_response(-np.log(a_new), drive, T0)
+        else:
+            new = _ltv_response(inc_t, ta[:-1] + rt * heat[:-1], T0)
         change = float(np.max(np.abs(new - temp)))
         temp = new
         if not model._t_dependent or change < thermal_tol_K or iterations >= max_thermal_iterations:
@@ -1030,17 +1099,40 @@ def _driven_loop(model: CellModel, dt: np.ndarray, target: np.ndarray, *, voltag
             r_dc = float(p0["r0_ohm"]) + sum(float(p0[f"r{k + 1}_ohm"]) for k in range(nrc))
             temp_traj = _ltv_response(dt / (rt * model.heat_capacity_J_per_K),
                                       ta[:-1] + rt * guess * guess * r_dc, float(T0))
+    # first-order correction of R for the actual (vs predicted) temperature
+    t_corr = thermal_on and model._t_dependent
     it = 0
     for it in range(1, max_iterations + 1):
         i_s, w_s = model._soc_index(soc_traj)
-        tau, R = model._dynamic(i_s, w_s, temp_traj)
-        ocv3 = model._ocv_cols(i_s, w_s, temp_traj)
+        if t_corr:
+            tau, R, dlnr = model._dynamic(i_s, w_s, temp_traj, with_slope=True)
+            g0_l = dlnr[0].tolist()
+            gk_l = dlnr[1:].T.tolist()
+            tp_l = temp_traj.tolist()
+        else:
+            tau, R = model._dynamic(i_s, w_s, temp_traj)
+        # OCV is piecewise linear in SOC: carry its value at the lower grid
+        # point of the predicted bracket and the bracket slope, so the loop
+        # evaluates OCV at the *actual* SOC (exact inside the bracket).  This
+        # removes the stiff OCV(SOC) feedback from the fixed point (CV steps).
+        tidx = model._temp_index(temp_traj)
+        ocv_a = model._ocv_cols(i_s, np.zeros(n), temp_traj, tidx)
+        ocv_b = model._ocv_cols(i_s, np.ones(n), temp_traj, tidx)
+        grid = model._soc_p
+        s_lo = grid[i_s]
+        inv_ds = 1.0 / (grid[i_s + 1] - s_lo)
+        slope = (ocv_b - ocv_a) * inv_ds[None, :]
         r0_l = R[0].tolist()
         rk_l = R[1:].T.tolist()
         ak_l = np.exp(-dt_full[:, None] / tau.T).tolist() if nrc else [[]] * n
-        mean_l = ocv3[0].tolist()
-        up_l = (ocv3[1] - ocv3[0]).tolist()
-        dn_l = (ocv3[0] - ocv3[2]).tolist()
+        sg_l = s_lo.tolist()
+        mean_l = ocv_a[0].tolist()
+        up_l = (ocv_a[1] - ocv_a[0]).tolist()
+        dn_l = (ocv_a[0] - ocv_a[2]).tolist()
+        mean_s = slope[0].tolist()
+        up_s = (slope[1] - slope[0]).tolist()
+        dn_s = (slope[0] - slope[2]).tolist()
+        s_min, s_max = model._soc_range
         cur = [0.0] * n
         volt = [0.0] * n
         soc_o = [0.0] * n
@@ -1055,10 +1147,17 @@ def _driven_loop(model: CellModel, dt: np.ndarray, target: np.ndarray, *, voltag
         h = float(h0)
         vk = v0.tolist()
         for k in range(n):
-            r0 = r0_l[k]
-            e = mean_l[k]
+            if t_corr:
+                dT = T - tp_l[k]
+                r0 = r0_l[k] * (1.0 + g0_l[k] * dT)
+                rk = [r * (1.0 + g * dT) for r, g in zip(rk_l[k], gk_l[k])]
+            else:
+                r0 = r0_l[k]
+                rk = rk_l[k]
+            ds = (s_min if s < s_min else s_max if s > s_max else s) - sg_l[k]
+            e = mean_l[k] + mean_s[k] * ds
             if use_h:
-                e += h * up_l[k] if h > 0.0 else h * dn_l[k]
+                e += h * (up_l[k] + up_s[k] * ds) if h > 0.0 else h * (dn_l[k] + dn_s[k] * ds)
             for v in vk:
                 e -= v
             x = target_l[k]
@@ -1099,7 +1198,6 @@ def _driven_loop(model: CellModel, dt: np.ndarray, target: np.ndarray, *, voltag
             vrc_o[k] = vk
             d = dt_l[k]
             heat = i * i * r0
-            rk = rk_l[k]
             ak = ak_l[k]
             new = []
             for m in range(nrc):
@@ -1146,7 +1244,7 @@ def simulate_power(model: CellModel, time_s, power_W, *, n_series: int = 1, n_pa
                    current_limit_A: float | None = None, v_min_V: float | None = None,
                    v_max_V: float | None = None, thermal: bool = True, hysteresis: bool = True,
                    v_rc0_V=None, hysteresis0: float = 0.0, max_iterations: int = 6,
-                   soc_tol: float = 1e-6, temperature_tol_K: float = 1e-3) -> PowerSimulationResult:
+                   soc_tol: float = 1e-5, temperature_tol_K: float = 1e-2) -> PowerSimulationResult:
     """Simulate a pack of ``n_series x n_parallel`` identical cells driven by
     a pack power profile (backward-facing vehicle model, METHOD.md §5).
 
@@ -1221,7 +1319,7 @@ def simulate_voltage(model: CellModel, time_s, voltage_V, *, soc0: float, ambien
                      temperature0_C: float | None = None, current_limit_A: float | None = None,
                      min_current_A: float | None = None, thermal: bool = True, hysteresis: bool = True,
                      v_rc0_V=None, hysteresis0: float = 0.0, max_iterations: int = 6,
-                     soc_tol: float = 1e-6, temperature_tol_K: float = 1e-3) -> VoltageSimulationResult:
+                     soc_tol: float = 1e-5, temperature_tol_K: float = 1e-2) -> VoltageSimulationResult:
     """Constant/imposed-voltage operation (a cycler's CV step): each step the
     current is ``I = (V_target - Em_h + sum Vk) / R0`` (> 0 charges), clipped
     to ``[min_current_A, current_limit_A]`` (defaults: unlimited).  Same
