@@ -120,7 +120,12 @@ class PackConfig:
 
     ``current_limit_A`` is a pack current limit (both directions, A);
     ``v_min_V`` / ``v_max_V`` pack voltage limits (default: the cell limits
-    of the parameters file x ``n_series``).
+    of the parameters file x ``n_series``).  ``soc_min`` is the usable
+    bottom of the SOC window: once the pack reaches it the battery is
+    "empty", the rest of the cycle is not driven (zero current, the whole
+    demand unmet, flag ``limit_battery_empty``).  The ECM's tables are
+    clamped at their SOC ends, so without this cut-off the coulomb counter
+    would run below 0.
     """
 
     n_series: int
@@ -130,6 +135,7 @@ class PackConfig:
     current_limit_A: float | None = None
     v_min_V: float | None = None
     v_max_V: float | None = None
+    soc_min: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -263,11 +269,14 @@ def vehicle_from_dict(doc: dict, *, source: str = "<dict>", base_dir: Path | Non
         n_series=gp("n_series", lo=1, integer=True, hi=10000),
         n_parallel=gp("n_parallel", default=1, lo=1, integer=True, hi=10000),
         soc0=gp("soc0", default=0.9, lo=0, hi=1),
+        soc_min=gp("soc_min", default=0.0, lo=0, hi=1),
         ambient_C=gp("ambient_C", default=25.0, lo=-60, hi=80),
         current_limit_A=gp("current_limit_A", default=None, lo=0, lo_open=True, optional=True),
         v_min_V=gp("v_min_V", default=None, lo=0, optional=True),
         v_max_V=gp("v_max_V", default=None, lo=0, lo_open=True, optional=True),
     )
+    if pack.soc_min >= pack.soc0:
+        raise ConfigError(f"{source}: [pack] soc_min ({pack.soc_min:g}) must be below soc0 ({pack.soc0:g})")
     if pack.v_min_V is not None and pack.v_max_V is not None and pack.v_min_V >= pack.v_max_V:
         raise ConfigError(f"{source}: [pack] v_min_V must be below v_max_V")
     dcdc = _get(d, "dcdc", "efficiency", source, default=1.0, lo=0, lo_open=True, hi=1)
@@ -496,6 +505,7 @@ PROFILE_COLUMNS: dict[str, str] = {
     "limit_battery_current": "pack current limit clipped the current",
     "limit_battery_voltage": "pack voltage limit clipped the current",
     "limit_battery_power": "demanded power beyond what the pack can deliver",
+    "limit_battery_empty": "pack SOC at soc_min: from here on nothing is delivered",
     "regen_limited": "braking beyond the generating envelope went to the friction brakes",
 }
 
@@ -601,8 +611,7 @@ def simulate_drive(cycle: DriveCycle, vehicle: VehicleConfig, cell: Any, *,
     model = _cell_model(cell)
     bat = pack_response(model, load.time_s, load.duration_s, p_dem, pack, ecm_iterations=ecm_iterations)
     delivered = bat.pop("delivered_power_W")
-    if np.all(np.isnan(delivered)):
-        delivered = bat["pack_current_A"] * bat["pack_voltage_V"]
+    empty = _apply_empty_cutoff(bat, delivered, p_dem, pack)
     n_int = load.time_s.size
     prof = pd.DataFrame({
         "time_s": load.time_s, "duration_s": load.duration_s,
@@ -627,11 +636,44 @@ def simulate_drive(cycle: DriveCycle, vehicle: VehicleConfig, cell: Any, *,
         "limit_battery_current": bat["limit_battery_current"],
         "limit_battery_voltage": bat["limit_battery_voltage"],
         "limit_battery_power": bat["limit_battery_power"],
+        "limit_battery_empty": empty,
         "regen_limited": dt.regen_limited,
     })
     limits = limit_summary(prof)
     return DriveResult(prof, limits, replace(vehicle, pack=pack), cycle, energy_balance(prof),
                        getattr(model, "capacity_Ah", None))
+
+
+def _apply_empty_cutoff(bat: dict[str, np.ndarray], delivered: np.ndarray, demand: np.ndarray,
+                        pack: PackConfig) -> np.ndarray:
+    """From the first interval that would take the SOC below ``soc_min`` on,
+    the pack delivers nothing (in place on *bat* / *delivered*); returns the
+    per-interval "empty" flag."""
+    soc_end = bat["soc"]
+    below = np.flatnonzero(soc_end < pack.soc_min - 1e-12)
+    empty = np.zeros(soc_end.size, bool)
+    if below.size == 0:
+        return empty
+    k = int(below[0])
+    empty[k:] = True
+    soc_hold = soc_end[k - 1] if k > 0 else pack.soc0
+    temp_hold = bat["temperature_C"][k - 1] if k > 0 else pack.ambient_C
+    for key in ("pack_current_A", "cell_current_A"):
+        bat[key] = bat[key].copy()
+        bat[key][k:] = 0.0
+    for key in ("pack_voltage_V", "cell_voltage_V"):
+        # terminal voltage at zero current is not modelled past the cut-off:
+        # hold the last simulated value
+        bat[key] = bat[key].copy()
+        bat[key][k:] = bat[key][k - 1] if k > 0 else bat[key][0]
+    bat["soc"] = soc_end.copy()
+    bat["soc"][k:] = soc_hold
+    bat["temperature_C"] = bat["temperature_C"].copy()
+    bat["temperature_C"][k:] = temp_hold
+    delivered[k:] = 0.0
+    bat["unmet_power_W"] = bat["unmet_power_W"].copy()
+    bat["unmet_power_W"][k:] = demand[k:]
+    return empty
 
 
 def limit_summary(profile: pd.DataFrame) -> dict[str, Any]:
@@ -644,7 +686,10 @@ def limit_summary(profile: pd.DataFrame) -> dict[str, Any]:
     for flag, mag, unit in (("limit_torque", short, "N"), ("limit_speed", short, "N"),
                             ("limit_controller", short, "N"),
                             ("limit_battery_current", unmet, "W"), ("limit_battery_voltage", unmet, "W"),
-                            ("limit_battery_power", unmet, "W"), ("regen_limited", None, None)):
+                            ("limit_battery_power", unmet, "W"), ("limit_battery_empty", unmet, "W"),
+                            ("regen_limited", None, None)):
+        if flag not in profile:
+            continue
         f = profile[flag].to_numpy(bool)
         entry: dict[str, Any] = {"seconds": float(d[f].sum()), "intervals": int(f.sum())}
         if mag is not None and f.any():
@@ -655,9 +700,9 @@ def limit_summary(profile: pd.DataFrame) -> dict[str, Any]:
                 entry["unmet_energy_Wh"] = float(np.sum(mag[f] * d[f]) / 3600.0)
             entry["first_time_s"] = float(profile["time_s"].to_numpy()[f][0])
         out[flag.removeprefix("limit_")] = entry
-    cannot = (profile[["limit_torque", "limit_speed", "limit_controller", "limit_battery_current",
-                       "limit_battery_voltage", "limit_battery_power"]].to_numpy(bool).any(axis=1)
-              & ((short > 0) | (unmet > 1e-6)))
+    flags = [c for c in ("limit_torque", "limit_speed", "limit_controller", "limit_battery_current",
+                         "limit_battery_voltage", "limit_battery_power", "limit_battery_empty") if c in profile]
+    cannot = profile[flags].to_numpy(bool).any(axis=1) & ((short > 0) | (unmet > 1e-6))
     out["cannot_follow_s"] = float(d[cannot].sum())
     out["cannot_follow_intervals"] = int(cannot.sum())
     return out

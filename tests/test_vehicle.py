@@ -299,3 +299,19 @@ def test_grade_adds_potential_energy(cell):
     alpha = math.atan(0.05)
     extra = 1500 * 9.81 * math.sin(alpha) + 1500 * 9.81 * (math.cos(alpha) - 1) * (0.01 + 1e-3)
     np.testing.assert_allclose(ph["tractive_force_N"] - pf["tractive_force_N"], extra, rtol=1e-9)
+
+
+def test_empty_pack_stops_the_trip(cell):
+    pack = PackConfig(n_series=100, n_parallel=1, soc0=0.12, soc_min=0.05)
+    res = simulate_drive(load_cycle("udds", repeat=3), make_vehicle(pack=pack), cell)
+    p = res.profile
+    empty = p["limit_battery_empty"].to_numpy()
+    assert empty.any() and not empty[0]
+    k = int(np.flatnonzero(empty)[0])
+    assert empty[k:].all()
+    assert p["soc"].min() >= 0.05 - 1e-12
+    assert (p["pack_current_A"].to_numpy()[k:] == 0).all()
+    np.testing.assert_allclose(p["unmet_power_W"].to_numpy()[k:], p["battery_power_demand_W"].to_numpy()[k:])
+    assert res.limits["battery_empty"]["seconds"] == p["duration_s"].to_numpy()[k:].sum()
+    assert res.limits["cannot_follow_s"] >= res.limits["battery_empty"]["seconds"] - 1e-9
+    assert not res.followed
