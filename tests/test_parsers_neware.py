@@ -228,8 +228,6 @@ def test_xlsx_through_read(tmp_path):
     assert isinstance(df, pd.DataFrame)
 
 
-@pytest.mark.xfail(reason="excel._read_sheets does not call Layout.fixup, so the record sheet gets the generic "
-                          "CHG/DCH step types instead of Neware's CC_CHG/CCCV_CHG/...", strict=False)
 def test_xlsx_through_read_canonical_step_types(tmp_path):
     pytest.importorskip("cyclerkit.parsers.excel", reason="Excel reader not available yet")
     df, _ = read(write_xlsx(tmp_path / "book.xlsx"))

@@ -142,22 +142,22 @@ def _regular_fixup(cols: dict[str, SourceColumn], meta: RecordMetadata) -> None:
     if levels is None:
         meta.warn("could not read the cycle / step rows of the hierarchical export: no step or cycle numbers")
         return
-    dp, cycle, step_id, step_type = levels
-    rows = None
-    if "record_index" in cols:
-        want = np.asarray(cols["record_index"].values, dtype="float64")
-        index = pd.Index(dp)
-        if index.is_unique:
-            rows = index.get_indexer(want)
-            if (rows < 0).any():
-                meta.warn(f"{int((rows < 0).sum())} record rows have a DataPoint not seen while scanning the "
-                          "step rows: their step and cycle are unknown")
-    if rows is None:
-        if len(dp) != n:
-            meta.warn(f"{len(dp)} record rows found by the step scan but {n} read: step and cycle numbers "
-                      "not assigned")
-            return
+    data_points, cycle, step_id, step_type = levels
+    if len(cycle) == n:
         rows = np.arange(n)
+    else:  # rows were dropped while reading (cut-off line ...): join on DataPoint
+        rows = None
+        if "record_index" in cols:
+            index = pd.Index(data_points())
+            if index.is_unique:
+                rows = index.get_indexer(np.asarray(cols["record_index"].values, dtype="float64"))
+        if rows is None:
+            meta.warn(f"{len(cycle)} record rows found by the step scan but {n} read and no unique DataPoint: "
+                      "step and cycle numbers not assigned")
+            return
+        if (rows < 0).any():
+            meta.warn(f"{int((rows < 0).sum())} record rows have a DataPoint not seen while scanning the "
+                      "step rows: their step and cycle are unknown")
     ok = rows >= 0
     safe = np.where(ok, rows, 0)
 
@@ -173,58 +173,79 @@ def _regular_fixup(cols: dict[str, SourceColumn], meta: RecordMetadata) -> None:
     cols["_state"] = SourceColumn(take(step_type, None), "Step Type (step rows)", None,
                                   Column("_state", (), kind="str"))
     _add_step_type(cols)
-    meta.conversions.append("step_id, cycle_count and Step Type taken from the enclosing step / cycle rows "
-                            "(joined on DataPoint)")
+    meta.conversions.append("step_id, cycle_count and Step Type taken from the enclosing step / cycle rows")
+
+
+def _num(x: str) -> float:
+    try:
+        return float(x)
+    except ValueError:
+        return np.nan
 
 
 def _scan_regular(path: str):
-    """Walk a hierarchical Neware export: per record row its DataPoint and
-    the cycle index, step index and step type in force."""
+    """Walk a hierarchical Neware export.
+
+    Returns ``(data_points, cycle, step_id, step_type)`` per record row in
+    file order (``data_points`` is a callable, parsed only when needed), or
+    None when the three header rows are not there.  Line kinds are found on
+    the raw bytes with numpy; only the few cycle / step rows are split in
+    Python.
+    """
     with open(path, "rb") as fh:
-        text = fh.read().decode("latin-1")
-    lines = text.split("\n")
-    heads = [ln.rstrip("\r") for ln in lines[:3]]
-    if len(heads) < 3 or not heads[1].startswith(",") or not heads[2].startswith(",,"):
+        data = fh.read()
+    buf = np.frombuffer(data, dtype=np.uint8)
+    starts = np.concatenate(([0], np.flatnonzero(buf == 10) + 1))
+    starts = starts[starts < len(data)]
+    if len(starts) < 4:
         return None
+    first = buf[starts]
+    second = buf[np.minimum(starts + 1, len(data) - 1)]
+    comma = ord(",")
+    is_rec = (first == comma) & (second == comma)
+    is_step = (first == comma) & ~is_rec
+    is_cycle = (first >= ord("0")) & (first <= ord("9"))
+
+    def line(k: int) -> str:
+        end = data.find(b"\n", starts[k])
+        return data[starts[k]: end if end >= 0 else None].decode("latin-1").rstrip("\r")
+
+    heads = [line(k) for k in range(3)]
+    if not heads[1].startswith(",") or not heads[2].startswith(",,"):
+        return None
+    is_rec[:3] = is_step[:3] = is_cycle[:3] = False
     n_cycle = len(heads[0].split(","))
     step_hdr = [h.strip() for h in heads[1].split(",")]
-
-    def pos(names, pattern):
-        return next((i for i, h in enumerate(names) if re.fullmatch(pattern, h, re.I)), None)
-
-    i_sid = pos(step_hdr, r"Step ?(?:Index|ID)")
-    i_typ = pos(step_hdr, r"Step ?Type")
+    i_sid = next((i for i, h in enumerate(step_hdr) if re.fullmatch(r"Step ?(?:Index|ID)", h, re.I)), None)
+    i_typ = next((i for i, h in enumerate(step_hdr) if re.fullmatch(r"Step ?Type", h, re.I)), None)
     if i_sid is None or i_typ is None:
         return None
-    dp, cyc, sid, typ = [], [], [], []
-    cur_c, cur_s, cur_t = np.nan, np.nan, None
+    need = max(i_sid, i_typ)
+    nlines = len(starts)
+    cyc_val = np.full(nlines, np.nan)
+    sid_val = np.full(nlines, np.nan)
+    typ_val = np.full(nlines, None, dtype=object)
+    has_step = np.zeros(nlines, dtype=bool)
+    for k in np.flatnonzero(is_step | is_cycle):
+        f = line(int(k)).split(",")
+        if is_cycle[k]:
+            cyc_val[k] = _num(f[0])
+            f = [""] + f[n_cycle:]  # the cycle's first step row is appended to the cycle row
+        if len(f) > need:
+            sid_val[k], typ_val[k], has_step[k] = _num(f[i_sid]), f[i_typ].strip(), True
+    pos = np.arange(nlines)
+    last_cycle = np.maximum.accumulate(np.where(is_cycle, pos, -1))
+    last_step = np.maximum.accumulate(np.where(has_step, pos, -1))
+    rec = np.flatnonzero(is_rec)
+    lc, ls = last_cycle[rec], last_step[rec]
+    cycle = np.where(lc >= 0, cyc_val[np.maximum(lc, 0)], np.nan)
+    step_id = np.where(ls >= 0, sid_val[np.maximum(ls, 0)], np.nan)
+    step_type = np.where(ls >= 0, typ_val[np.maximum(ls, 0)], None)
 
-    def num(x):
-        try:
-            return float(x)
-        except ValueError:
-            return np.nan
+    def data_points() -> np.ndarray:
+        return np.array([_num(line(int(k))[2:].split(",", 1)[0]) for k in rec], dtype="float64")
 
-    for ln in lines[3:]:
-        if ln.startswith(",,"):
-            end = ln.find(",", 2)
-            dp.append(num(ln[2:end if end > 0 else None]))
-            cyc.append(cur_c)
-            sid.append(cur_s)
-            typ.append(cur_t)
-        elif ln.startswith(","):
-            f = ln.rstrip("\r").split(",")
-            if len(f) > max(i_sid, i_typ):
-                cur_s, cur_t = num(f[i_sid]), f[i_typ].strip()
-        elif ln.strip():
-            f = ln.rstrip("\r").split(",")
-            cur_c = num(f[0])
-            if len(f) > n_cycle:  # first step row of the cycle appended to the cycle row
-                g = [""] + f[n_cycle:]
-                if len(g) > max(i_sid, i_typ):
-                    cur_s, cur_t = num(g[i_sid]), g[i_typ].strip()
-    return (np.asarray(dp, dtype="float64"), np.asarray(cyc, dtype="float64"), np.asarray(sid, dtype="float64"),
-            np.asarray(typ, dtype=object))
+    return data_points, cycle, step_id, step_type
 
 
 def read_neware_csv(path, *, tz: str = "UTC"):
