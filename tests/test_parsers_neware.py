@@ -232,3 +232,20 @@ def test_xlsx_through_read_canonical_step_types(tmp_path):
     pytest.importorskip("cyclerkit.parsers.excel", reason="Excel reader not available yet")
     df, _ = read(write_xlsx(tmp_path / "book.xlsx"))
     assert list(df["step_type"].astype(str)[::3]) == ["REST", "CC_DCH", "CCCV_CHG", "CC_DCH", "CV_DCH"]
+
+
+def test_regular_export_with_a_broken_record_row_joins_on_datapoint(tmp_path):
+    src = shared_file("real_exports", "neware", "nw_regular_export_ife_example.csv")
+    lines = src.read_text(encoding="latin-1").splitlines()[:500]
+    bad = next(k for k, ln in enumerate(lines) if ln.startswith(",,20,"))
+    lines[bad] = ",,20,00:00:02"  # too few fields: the reader drops this row
+    dst = tmp_path / "data.csv"
+    dst.write_text("\n".join(lines) + "\n", encoding="latin-1")
+    df, meta = read(dst)
+    raw = {int(r["DataPoint"]): r for r in raw_regular(dst) if r["DataPoint"] != "20"}
+    assert 20 not in set(df["record_index"])
+    assert len(df) == len(raw)
+    assert any("line" in w and "dropped" in w for w in meta.warnings)
+    for _, row in df.iloc[[0, 15, 16, 17, -1]].iterrows():
+        r = raw[int(row["record_index"])]
+        assert row["step_id"] == r["step_index"] and row["cycle_count"] == r["cycle"]
