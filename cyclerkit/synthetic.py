@@ -62,7 +62,8 @@ def _soc_grid() -> np.ndarray:
 
 def _ocv_nmc(s: np.ndarray) -> np.ndarray:
     # 3.0 V at 0, 4.2 V at 1, monotonic (slope >= 0.7 - 0.19 V per unit SOC)
-    return 3.0 + 0.5 * (1.0 - np.exp(-s / 0.08)) + 0.7 * s + 0.03 * np.sin(2 * np.pi * s) * (1.0 - s)
+    knee = (1.0 - np.exp(-s / 0.08)) / (1.0 - math.exp(-1.0 / 0.08))
+    return 3.0 + 0.5 * knee + 0.7 * s + 0.03 * np.sin(2 * np.pi * s) * (1.0 - s)
 
 
 def _ocv_lfp(s: np.ndarray) -> np.ndarray:
