@@ -241,7 +241,8 @@ def trace_from_profile(profile: pd.DataFrame) -> tuple[np.ndarray, np.ndarray]:
 
 def profile_statistics(profile: pd.DataFrame, *, thresholds: PhaseThresholds = PhaseThresholds(),
                        n_parallel: int = 1, histogram_bins: int = 20,
-                       cell_capacity_Ah: float | None = None) -> dict[str, Any]:
+                       cell_capacity_Ah: float | None = None,
+                       target_capacity_Ah: float | None = None) -> dict[str, Any]:
     """The statistics of a simulated profile (the content of ``stats.json``).
 
     Top-level keys ``total_s``, ``driving_s``, ``standing_s``,
@@ -249,7 +250,10 @@ def profile_statistics(profile: pd.DataFrame, *, thresholds: PhaseThresholds = P
     ``thresholds``, ``histogram`` (pack), ``rms_current_A`` and
     ``charge_throughput_Ah`` (pack), plus ``pack`` and ``cell`` blocks with
     all current statistics and histograms (the cell histogram uses the pack
-    bins / n_parallel, so probabilities are identical).
+    bins / n_parallel, so probabilities are identical).  With
+    *target_capacity_Ah* (and *cell_capacity_Ah*) a ``target_cell`` block
+    gives the same statistics for a cell of that capacity at the same C-rate
+    (battery size factor = target / cell capacity).
     """
     t, v = trace_from_profile(profile)
     phase, dur = classify(t, v, thresholds)
@@ -270,6 +274,16 @@ def profile_statistics(profile: pd.DataFrame, *, thresholds: PhaseThresholds = P
         cell["rms_c_rate"] = cell["rms_current_A"] / cell_capacity_Ah
         cell["peak_discharge_c_rate"] = cell["peak_discharge_current_A"] / cell_capacity_Ah
         cell["peak_charge_c_rate"] = cell["peak_charge_current_A"] / cell_capacity_Ah
+    target = None
+    if target_capacity_Ah is not None:
+        if not cell_capacity_Ah:
+            raise DataError("scaling to a target capacity needs the simulated cell's capacity")
+        f = battery_size_factor(from_capacity_Ah=cell_capacity_Ah, to_capacity_Ah=target_capacity_Ah)
+        target = current_statistics(i_cell * f, d)
+        target["histogram"] = current_histogram(i_cell * f, d, bins=np.asarray(h_cell["bin_edges_A"]) * f)
+        target.update({"capacity_Ah": target_capacity_Ah, "battery_size_factor_from_cell": f,
+                       "battery_size_factor_from_pack": f / n_parallel,
+                       "rms_c_rate": target["rms_current_A"] / target_capacity_Ah})
     per_phase = {}
     if thresholds.difference == "forward":
         for code, nm in enumerate(PHASE_NAMES):
@@ -286,6 +300,7 @@ def profile_statistics(profile: pd.DataFrame, *, thresholds: PhaseThresholds = P
         "n_parallel": n_parallel,
         "battery_size_factor": 1.0 / n_parallel,
         "pack": pack, "cell": cell, "per_phase_pack": per_phase,
+        **({"target_cell": target} if target is not None else {}),
         "sign_convention": "current > 0 charges the battery",
     })
     return out

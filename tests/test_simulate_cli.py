@@ -79,10 +79,15 @@ def test_procedure_command(sim_dir, tmp_path, capsys):
 
 def test_repeat_and_python_api(tmp_path):
     res, stats = simulate_to_dir(cell=CELL_JSON, cycle="udds", out_dir=tmp_path, repeat=2, plots=False,
-                                 vehicle="leaf")
+                                 vehicle="leaf", target_capacity_Ah=5.0)
     assert stats["total_s"] == 2 * 1369 and stats["standing_s"] == 2 * 241
     assert res.config.pack.n_parallel == 2
     assert stats["cell"]["rms_current_A"] == pytest.approx(stats["pack"]["rms_current_A"] / 2)
+    # 50 Ah cell -> 5 Ah cell at the same C-rate
+    tc = stats["target_cell"]
+    assert tc["rms_current_A"] == pytest.approx(stats["cell"]["rms_current_A"] / 10)
+    assert tc["rms_c_rate"] == pytest.approx(stats["cell"]["rms_c_rate"])
+    assert tc["battery_size_factor_from_pack"] == pytest.approx(0.05)
 
 
 def test_bad_cycle_file_reports_line(tmp_path, capsys):

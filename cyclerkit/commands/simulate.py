@@ -41,6 +41,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--smoothing-s", type=float, default=1.0,
                    help="centred moving-average window on the speed before classifying, s (default 1 = none)")
     p.add_argument("--bins", type=int, default=20, help="current histogram bins (default 20)")
+    p.add_argument("--target-capacity-Ah", type=float, dest="target_capacity_Ah",
+                   help="also give the statistics for a cell of this capacity at the same C-rate")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plots")
 
 
@@ -53,7 +55,7 @@ def simulate_to_dir(*, cell: str | Path | dict | None, cycle: str | Path, out_di
                     vehicle: str | Path = "paper-ev", repeat: int = 1, soc0: float | None = None,
                     ambient_C: float | None = None, n_series: int | None = None,
                     n_parallel: int | None = None, thresholds: Any = None, bins: int = 20,
-                    plots: bool = True) -> tuple[Any, dict[str, Any]]:
+                    target_capacity_Ah: float | None = None, plots: bool = True) -> tuple[Any, dict[str, Any]]:
     """Python equivalent of ``cyclerkit simulate``; returns (DriveResult, stats).
 
     Parameters mirror the command-line options; *thresholds* is a
@@ -89,7 +91,8 @@ def simulate_to_dir(*, cell: str | Path | dict | None, cycle: str | Path, out_di
     result = simulate_drive(cyc, veh, model, soc0=soc0, ambient_C=ambient_C)
     th = thresholds or PhaseThresholds()
     stats = profile_statistics(result.profile, thresholds=th, n_parallel=result.config.pack.n_parallel,
-                               histogram_bins=bins, cell_capacity_Ah=model.capacity_Ah)
+                               histogram_bins=bins, cell_capacity_Ah=model.capacity_Ah,
+                               target_capacity_Ah=target_capacity_Ah)
     prof = result.profile
     stats.update({
         "limits": result.limits,
@@ -144,7 +147,8 @@ def run(args: argparse.Namespace) -> int:
     result, stats = simulate_to_dir(cell=args.cell, cycle=args.cycle, out_dir=args.out, vehicle=args.vehicle,
                                     repeat=args.repeat, soc0=args.soc0, ambient_C=args.ambient_C,
                                     n_series=args.n_series, n_parallel=args.n_parallel, thresholds=th,
-                                    bins=args.bins, plots=not args.no_plots)
+                                    bins=args.bins, target_capacity_Ah=args.target_capacity_Ah,
+                                    plots=not args.no_plots)
     lim = stats["limits"]
     print(f"{stats['vehicle']['name']} on {stats['cycle']['name']} x{stats['cycle']['repetitions']}: "
           f"{stats['total_s']:.0f} s, {result.energy['distance_km']:.2f} km, "
