@@ -147,7 +147,9 @@ def interval_charge_Ah(df: pd.DataFrame, *, gap_factor: float = 20.0,
     if cap is None:
         return dq, none, "none"
     res = current_resolution_A(counter) if counter is not None else 0.0
-    disagree = np.abs(cap - dq) > np.maximum(0.05 * np.abs(cap), 3 * res + 1e-9)
+    # (a counter with few distinct values makes "resolution" their spacing: cap that term)
+    res_term = min(3 * res, 0.01 * float(np.nanmax(np.abs(counter))) if counter is not None else 0.0)
+    disagree = np.abs(cap - dq) > np.maximum(0.05 * np.abs(cap), res_term + 1e-9)
     gaps = long_dt & np.isfinite(cap) & disagree
     if not gaps.any():
         return dq, none, "none"
@@ -179,6 +181,23 @@ def _boundaries_from_current(i: np.ndarray, v: np.ndarray, rest_tol: float, step
     cv_decay = (np.sign(i[1:]) == np.sign(i[:-1])) & (np.abs(i[1:]) < np.abs(i[:-1])) & \
         (np.abs(np.diff(v)) < v_flat_V)
     change = ((di > step_tol) & ~cv_decay) | (resting[1:] != resting[:-1])
+    # a dynamic profile changes current every few samples: a change with other changes within
+    # 5 samples on both sides is inside such a burst and is not a boundary (the burst's first
+    # and last changes are), so the profile is one (dynamic) step, not many tiny ones
+    c = np.concatenate(([0], np.cumsum(change)))
+    w = 5
+    n = len(change)
+    k = np.arange(n)
+    before_n = c[k] - c[np.clip(k - w, 0, n)]
+    after_n = c[np.clip(k + 1 + w, 0, n)] - c[k + 1]
+    inside = (before_n > 0) & (after_n > 0) & ((before_n + after_n) >= 2)
+    # ... but entering or leaving a real rest (>= 5 resting samples) stays a boundary
+    r = np.concatenate(([0], np.cumsum(resting)))
+    m = len(resting)                       # change k is between rows k and k+1
+    after = (r[np.clip(k + 1 + w, 0, m)] - r[k + 1]) == np.clip(k + 1 + w, 0, m) - (k + 1)
+    before = (r[k + 1] - r[np.clip(k + 1 - w, 0, m)]) == (k + 1) - np.clip(k + 1 - w, 0, m)
+    keep_rest_edge = (resting[1:] != resting[:-1]) & ((after & resting[1:]) | (before & resting[:-1]))
+    change &= ~inside | keep_rest_edge
     return np.concatenate(([0], np.flatnonzero(change) + 1))
 
 
@@ -217,6 +236,10 @@ def _merge_fragments(starts: np.ndarray, n: int, i: np.ndarray, t: np.ndarray,
     prev_d = np.where(idx > 0, np.abs(mean_i[idx] - mean_i[np.maximum(idx - 1, 0)]), np.inf)
     next_d = np.where(idx < len(starts2) - 1,
                       np.abs(mean_i[idx] - mean_i[np.minimum(idx + 1, len(starts2) - 1)]), np.inf)
+    # a loaded ramp sample belongs with the loaded neighbour, a near-zero one with the rest
+    is_rest = np.abs(mean_i) <= rest_tol
+    prev_d = prev_d + np.where(is_rest[np.maximum(idx - 1, 0)] != is_rest[idx], 1e12, 0.0)
+    next_d = next_d + np.where(is_rest[np.minimum(idx + 1, len(starts2) - 1)] != is_rest[idx], 1e12, 0.0)
     to_prev = prev_d <= next_d
     keep2[idx[to_prev & (idx > 0)]] = False           # drop own start: joins previous
     nxt = idx[~to_prev] + 1
@@ -452,8 +475,11 @@ def detect_protocol(steps: pd.DataFrame, *, long_rest_s: float = 600.0) -> Proto
     than 30 % of the loaded time; ``gitt`` if >= 5 pulses are each followed by a
     rest >= 3 x the pulse, all in one direction with one current (+-10 %), and
     no CC moves or charge-carrying gaps in between; ``hppc`` if >= 2 pulses are
-    followed by rests; ``pulse_rest`` if >= 3 CC moves are followed by long
-    rests; ``capacity`` if there are long CC/CV steps but no pulses.
+    followed by rests; ``gitt`` again if >= 3 CC moves in one direction, each
+    followed by a long rest, are slow (<= C/4, C taken as the record's charge
+    span) and small (<= 6 % of it); ``pulse_rest`` for other CC moves followed
+    by long rests (>= 3); ``capacity`` if there are long CC/CV steps but no
+    pulses.
     """
     kinds = steps["kind"].to_numpy().astype(str)
     nxt = np.append(kinds[1:], "")
@@ -515,6 +541,14 @@ def detect_protocol(steps: pd.DataFrame, *, long_rest_s: float = 600.0) -> Proto
                           f"{info.n_cc_moves} CC steps and {n_gap_moves} gaps in the record")
         return info
     if info.n_cc_moves >= 3:
+        c_rate = float(np.median(np.abs(cur[cc_rest]))) / span
+        info.details["cc_move_c_rate_per_h"] = c_rate
+        one_dir_moves = len(set(np.sign(cur[cc_rest]).tolist())) == 1
+        if c_rate <= 0.25 and info.soc_step_fraction <= 0.06 and one_dir_moves:
+            info.kind = "gitt"
+            info.notes.append(f"{info.n_cc_moves} low-rate (C/{1 / c_rate:.0f}) titration steps of "
+                              f"~{info.soc_step_fraction:.0%}, each followed by a long rest")
+            return info
         info.kind = "pulse_rest"
         info.notes.append(f"{info.n_cc_moves} CC steps of ~{info.soc_step_fraction:.0%} of the charge span, "
                           f"each followed by a rest of ~{info.rest_after_cc_s / 60:.0f} min")
