@@ -58,9 +58,9 @@ DATETIME_FORMATS = ("%Y-%m-%d %H:%M:%S", "%Y-%m-%d %H:%M:%S.%f", "%Y/%m/%d %H:%M
                     "%m/%d/%Y %H:%M:%S", "%d.%m.%Y %H:%M:%S")
 
 _RECORD_COLUMNS = (
-    Column("test_time_second", (with_unit(r"(?:Total|Cumulative|Test) ?Time", unit_required=True),), "time",
+    Column("test_time_second", (with_unit(r"(?:Total|Cumulative) ?Time", unit_required=True),), "time",
            required=True),
-    Column("test_time_second", (r"(?:Total|Cumulative|Test) ?Time", r"总时间"), kind="duration", required=True),
+    Column("test_time_second", (r"(?:Total|Cumulative) ?Time", r"总时间"), kind="duration", required=True),
     Column("current_ampere", (with_unit("Current"), with_unit("电流")), "current", unit="A", required=True),
     Column("voltage_volt", (with_unit("Voltage"), with_unit("电压")), "voltage", unit="V", required=True),
     Column("_state", (r"Step ?Type", r"Status", r"工步类型"), kind="str", required=True),
