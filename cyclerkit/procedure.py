@@ -386,8 +386,9 @@ def match_report(current_A: np.ndarray, duration_s: np.ndarray, steps: list[Step
     sd = np.array([s.duration_s for s in steps], float)
     got = current_statistics(si, sd)
 
-    def rel(a: float, b: float) -> float:
-        return (a - b) / b if b else (0.0 if a == b else math.inf)
+    def rel(a: float, b: float) -> float | None:
+        # None (JSON null) where the profile value is 0 and a ratio is undefined
+        return (a - b) / b if b else (0.0 if a == b else None)
 
     split_ref = ref["charge_Ah"] / ref["charge_throughput_Ah"] if ref["charge_throughput_Ah"] else 0.0
     split_got = got["charge_Ah"] / got["charge_throughput_Ah"] if got["charge_throughput_Ah"] else 0.0
@@ -404,11 +405,14 @@ def match_report(current_A: np.ndarray, duration_s: np.ndarray, steps: list[Step
         "peak_charge_rel": rel(got["peak_charge_current_A"], ref["peak_charge_current_A"]),
     }
     tol = asdict(tolerances)
+    def within(err: float | None, tol: float) -> bool:
+        return err is not None and abs(err) <= tol
+
     checks = {
-        "charge_throughput": abs(errors["charge_throughput_rel"]) <= tolerances.throughput_rel,
-        "rms_current": abs(errors["rms_current_rel"]) <= tolerances.rms_rel,
-        "charge_fraction": abs(errors["charge_fraction_abs"]) <= tolerances.split_abs,
-        "duration": abs(errors["duration_rel"]) <= tolerances.duration_rel,
+        "charge_throughput": within(errors["charge_throughput_rel"], tolerances.throughput_rel),
+        "rms_current": within(errors["rms_current_rel"], tolerances.rms_rel),
+        "charge_fraction": within(errors["charge_fraction_abs"], tolerances.split_abs),
+        "duration": within(errors["duration_rel"], tolerances.duration_rel),
     }
     keep = ("rms_current_A", "charge_throughput_Ah", "charge_Ah", "discharge_Ah", "net_charge_Ah",
             "peak_charge_current_A", "peak_discharge_current_A", "charging_s", "discharging_s")

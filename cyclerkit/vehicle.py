@@ -391,7 +391,9 @@ def drivetrain(load: RoadLoad, body: VehicleBody, motor: MotorMap) -> Drivetrain
     t_wheel = ft * r
     w_wheel = load.speed_m_s / r
     w_m = w_wheel * gr
-    motoring = ft > 0
+    # at standstill (grade holding) the brakes hold the car: no motor torque
+    moving = load.speed_m_s > 0
+    motoring = (ft > 0) & moving
     braking = ft < 0
     regen_ok = braking & (load.speed_m_s >= body.regen_min_speed_m_s) & (load.speed_m_s > 0)
     t_dem = np.where(motoring, t_wheel / (gr * eg),

@@ -158,3 +158,15 @@ def test_tolerances_are_applied():
     loose = synthesize_procedure(np.arange(n, dtype=float), np.ones(n), cur, phase, levels_per_group=1,
                                  blocks=1, tolerances=Tolerances(rms_rel=0.2))
     assert loose.matching["within_tolerance"]
+
+
+def test_discharge_only_profile_writes_valid_json(tmp_path):
+    n = 300
+    phase = np.where(np.arange(n) < 100, STANDING, np.where(np.arange(n) < 200, ACCELERATING, CRUISING))
+    cur = np.where(phase == STANDING, 0.0, np.where(phase == ACCELERATING, -40.0, -10.0))
+    proc = synthesize_procedure(np.arange(n, dtype=float), np.ones(n), cur, phase)
+    assert all(s.current_A <= 0 for s in proc.steps)
+    assert proc.matching["errors"]["charge_Ah_rel"] == 0.0
+    doc = json.loads(proc.write(tmp_path / "p.json").read_text())
+    assert doc["matching"]["within_tolerance"] is True
+    assert sum(s["duration_s"] for s in doc["steps"] if s["mode"] == "rest") == 100

@@ -315,3 +315,14 @@ def test_empty_pack_stops_the_trip(cell):
     assert res.limits["battery_empty"]["seconds"] == p["duration_s"].to_numpy()[k:].sum()
     assert res.limits["cannot_follow_s"] >= res.limits["battery_empty"]["seconds"] - 1e-9
     assert not res.followed
+
+
+def test_standstill_on_a_grade_draws_no_traction(cell):
+    n = 30
+    cyc = DriveCycle("hold", np.arange(n, dtype=float), np.zeros(n), np.full(n, 0.1))
+    res = simulate_drive(cyc, make_vehicle(), cell)
+    p = res.profile
+    assert (p["tractive_force_N"] > 0).all()          # the brakes hold the car
+    assert (p["motor_torque_Nm"] == 0).all() and (p["motor_electrical_power_W"] == 0).all()
+    np.testing.assert_allclose(p["battery_power_W"], -400.0 / 1.0, rtol=1e-9)  # accessory only
+    assert res.followed

@@ -165,6 +165,9 @@ def matching_text(proc: Any) -> str:
             ("charge fraction", "charge_fraction", "charge_fraction_abs", "split_abs", "charge_fraction", False),
             ("duration / s", "duration_s", "duration_rel", "duration_rel", "duration", True)]
     for label, key, ekey, tkey, ckey, relative in rows:
+        if e[ekey] is None:
+            lines.append(f"{label:<26}{m['profile'][key]:>12.4f}{m['procedure'][key]:>12.4f}{'n/a':>12}")
+            continue
         err = e[ekey] * 100 if relative else e[ekey]
         t = tol[tkey] * 100 if relative else tol[tkey]
         unit = " %" if relative else ""
