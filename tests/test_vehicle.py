@@ -326,3 +326,14 @@ def test_standstill_on_a_grade_draws_no_traction(cell):
     assert (p["motor_torque_Nm"] == 0).all() and (p["motor_electrical_power_W"] == 0).all()
     np.testing.assert_allclose(p["battery_power_W"], -400.0 / 1.0, rtol=1e-9)  # accessory only
     assert res.followed
+
+
+def test_paper_ev_braking_time_plausible(cell):
+    """'Braking' (net charging) depends on the vehicle and accessory load, which
+    the paper does not give: only a plausibility band around its 271 s."""
+    res = simulate_drive(load_cycle("udds"), load_vehicle("paper-ev"), cell)
+    p = res.profile
+    braking = p["duration_s"][p["pack_current_A"] > 0].sum()
+    assert braking == pytest.approx(271, rel=0.20)
+    # never more than the seconds with negative tractive force (337 s on UDDS)
+    assert braking <= (p["tractive_force_N"] < 0).sum() == 337
