@@ -326,67 +326,82 @@ class CellModel:
 
     def _temp_index(self, temperature_C: np.ndarray):
         """Bracket index, linear weight in T, weight in 1/T and the 1/T
-        distance beyond the table range (for Arrhenius extrapolation)."""
+        distance beyond the table range (for Arrhenius extrapolation).
+
+        The bracket index is a 0-d scalar when every sample falls in the same
+        temperature interval (the usual case), which lets the lookups reuse
+        their SOC interpolation across thermal passes."""
         T = np.asarray(temperature_C, dtype=float)
         if self.temperatures_C.size == 1:
-            z = np.zeros(T.shape)
             x = 1.0 / (T + KELVIN)
-            return np.zeros(T.shape, dtype=np.intp), z, z, x - self._x_p[0]
+            return np.intp(0), 0.0, 0.0, x - self._x_p[0]
         tp, xp = self._t_p, self._x_p
-        Tc = np.clip(T, self._t_range[0], self._t_range[1])
-        j = np.searchsorted(tp, Tc, side="right") - 1
-        np.clip(j, 0, self._ntp - 2, out=j)
+        lo_r, hi_r = self._t_range
+        tmin, tmax = (float(T.min()), float(T.max())) if T.size else (lo_r, lo_r)
+        Tc = np.clip(T, lo_r, hi_r)
+        jmin = min(max(int(np.searchsorted(tp, min(max(tmin, lo_r), hi_r), side="right")) - 1, 0), self._ntp - 2)
+        jmax = min(max(int(np.searchsorted(tp, min(max(tmax, lo_r), hi_r), side="right")) - 1, 0), self._ntp - 2)
+        if jmin == jmax:
+            j = np.intp(jmin)
+        else:
+            j = np.searchsorted(tp, Tc, side="right") - 1
+            np.clip(j, 0, self._ntp - 2, out=j)
         wl = (Tc - tp[j]) / (tp[j + 1] - tp[j])
         xc = 1.0 / (Tc + KELVIN)
         wg = (xc - xp[j]) / (xp[j + 1] - xp[j])
         extra = 1.0 / (T + KELVIN) - xc
         return j, wl, wg, extra
 
-    def _soc_rows(self, tab: np.ndarray, i, ws, j):
+    def _soc_rows(self, tab: np.ndarray, i, ws, j, cache: dict | None = None):
         """SOC-interpolate every column of a (k, nT*nSOC) column-major table
         on the two temperature rows bracketing each sample: returns
         ``(lo, hi)``, each (k, N); ``hi`` is None for a single-temperature
-        model."""
+        model.  With a scalar bracket *j* and a *cache* dict the result is
+        memoised (SOC does not change between thermal passes)."""
+        key = None
+        if cache is not None and np.ndim(j) == 0:
+            key = (id(tab), int(j))
+            if key in cache:
+                return cache[key]
         nsp = self._nsp
         k = tab.shape[0]
         multi_t = self.temperatures_C.size > 1
         lo = np.empty((k, i.size))
         hi = np.empty((k, i.size)) if multi_t else None
-        if k == 0:
-            return lo, hi
-        base = j * nsp + i if multi_t else i
-        b1 = base + 1
-        if multi_t:
-            b2 = base + nsp
-            b3 = b2 + 1
-        for c in range(k):
-            col = tab[c]
-            a = col.take(base)
-            v = col.take(b1)
-            v -= a
-            v *= ws
-            v += a
-            lo[c] = v
+        if k:
+            base = j * nsp + i if multi_t else i
+            b1 = base + 1
             if multi_t:
-                a = col.take(b2)
-                v = col.take(b3)
+                b2 = base + nsp
+                b3 = b2 + 1
+            for c in range(k):
+                col = tab[c]
+                a = col.take(base)
+                v = col.take(b1)
                 v -= a
                 v *= ws
                 v += a
-                hi[c] = v
+                lo[c] = v
+                if multi_t:
+                    a = col.take(b2)
+                    v = col.take(b3)
+                    v -= a
+                    v *= ws
+                    v += a
+                    hi[c] = v
+        if key is not None:
+            cache[key] = (lo, hi)
         return lo, hi
 
-    def _linear_in_t(self, tab, i, ws, tidx) -> np.ndarray:
+    def _linear_in_t(self, tab, i, ws, tidx, cache: dict | None = None) -> np.ndarray:
         """Columns interpolated linearly in SOC and in T, (k, N)."""
         j, wl, _, _ = tidx
-        lo, hi = self._soc_rows(tab, i, ws, j)
-        if hi is not None:
-            hi -= lo
-            hi *= wl
-            lo += hi
-        return lo
+        lo, hi = self._soc_rows(tab, i, ws, j, cache)
+        if hi is None:
+            return lo.copy() if cache is not None else lo
+        return lo + (hi - lo) * wl
 
-    def _dynamic(self, i, ws, T, with_slope: bool = False, tidx=None):
+    def _dynamic(self, i, ws, T, with_slope: bool = False, tidx=None, cache: dict | None = None):
         """(tau (n_rc, N), R (1 + n_rc, N)) at the SOC bracket (i, ws) and T;
         with *with_slope* also d ln R / dT (1 + n_rc, N), 1/K.
 
@@ -394,19 +409,25 @@ class CellModel:
         rows (Arrhenius beyond the range where an Ea is given)."""
         tidx = self._temp_index(T) if tidx is None else tidx
         j, wl, wg, extra = tidx
-        tau = self._linear_in_t(self._tau_tab, i, ws, tidx)
-        lo, hi = self._soc_rows(self._r_tab, i, ws, j)
+        tau = self._linear_in_t(self._tau_tab, i, ws, tidx, cache)
+        lo, hi = self._soc_rows(self._r_tab, i, ws, j, cache)
         has_ea = bool(np.any(self._ea != 0))
         ea = (self._ea / R_GAS)[:, None]
         if hi is not None:
-            g = np.log(hi / lo)
+            gkey = ("lnratio", int(j)) if cache is not None and np.ndim(j) == 0 else None
+            if gkey is not None and gkey in cache:
+                g = cache[gkey]
+            else:
+                g = np.log(hi / lo)
+                if gkey is not None:
+                    cache[gkey] = g
             expo = g * wg
             if has_ea:
                 expo += ea * extra
             R = lo * np.exp(expo)
         else:
             g = None
-            R = lo * np.exp(ea * extra) if has_ea else lo
+            R = lo * np.exp(ea * extra) if has_ea else (lo.copy() if cache is not None else lo)
         if not with_slope:
             return tau, R
         # d lnR/dT = d lnR/dx * dx/dT with x = 1/T_K: inside the table range
@@ -416,6 +437,9 @@ class CellModel:
         if g is not None:
             inside = extra == 0.0
             width = self._x_p[j + 1] - self._x_p[j]
+            if np.ndim(width) == 0 and inside.all():
+                slope = g * (dxdT / width)[None, :]
+                return tau, R, slope
             slope = g * np.where(inside, 1.0 / width, 0.0)[None, :]
             if has_ea:
                 slope += ea * (~inside)[None, :]
@@ -424,10 +448,10 @@ class CellModel:
         slope *= dxdT[None, :]
         return tau, R, slope
 
-    def _ocv_cols(self, i, ws, T, tidx=None) -> np.ndarray:
+    def _ocv_cols(self, i, ws, T, tidx=None, cache: dict | None = None) -> np.ndarray:
         """(3, N): mean, charge and discharge OCV."""
         tidx = self._temp_index(T) if tidx is None else tidx
-        return self._linear_in_t(self._ocv_tab, i, ws, tidx)
+        return self._linear_in_t(self._ocv_tab, i, ws, tidx, cache)
 
     # --------------------------------------------------------------- lookup
     def lookup(self, soc, temperature_C=25.0) -> dict[str, np.ndarray]:
@@ -877,9 +901,15 @@ def simulate(model: CellModel, time_s, current_A, *, soc0: float, temperature0_C
 
     Vectorised (no per-sample Python loop): SOC by cumulative sum, RC pairs
     and temperature by the exact blocked log-product solution of the
-    discretised first-order recursions; the electro-thermal coupling is
-    resolved by fixed-point passes (the thermal time constant is >> dt, so
-    2-4 passes converge to ``thermal_tol_K``).
+    discretised first-order recursions.  The electro-thermal coupling
+    (resistances depend on T, heat on the resistances) is resolved by
+    whole-trajectory Newton passes: each pass evaluates the parameters on
+    the current temperature trajectory and solves the thermal recursion with
+    the heat linearised in T (d ln R/dT from the tables or Ea), which is
+    again a linear recursion.  Typically 2 passes reach ``thermal_tol_K``
+    (1e-3 K) near room temperature, 4-5 for strong self-heating in the cold.
+    The result equals a sequential per-sample simulation with parameters
+    evaluated at ``(SOC[n], T[n])`` to within that tolerance.
 
     Parameters
     ----------
@@ -937,12 +967,19 @@ def simulate(model: CellModel, time_s, current_A, *, soc0: float, temperature0_C
     vrc = np.zeros((nrc, n))
     iterations = 0
     newton = thermal_on and model._t_dependent
+    if newton:
+        a_th = np.exp(-inc_t)
+        one_a = 1.0 - a_th
+    # SOC interpolation is fixed for the whole call: memoise it across passes
+    # (only when the memory stays moderate)
+    cache: dict | None = {} if n * (2 * nrc + 4) <= 4_000_000 * 6 else None
     while True:
         iterations += 1
+        tidx = model._temp_index(temp)
         if newton:
-            tau, R, dlnr = model._dynamic(i_s, w_s, temp, with_slope=True)
+            tau, R, dlnr = model._dynamic(i_s, w_s, temp, with_slope=True, tidx=tidx, cache=cache)
         else:
-            tau, R = model._dynamic(i_s, w_s, temp)
+            tau, R = model._dynamic(i_s, w_s, temp, tidx=tidx, cache=cache)
         heat = i_d * i_d * R[0]
         if newton:
             beta = heat * dlnr[0]
@@ -960,10 +997,8 @@ def simulate(model: CellModel, time_s, current_A, *, soc0: float, temperature0_C
             # with its resistance), which turns the thermal update into
             # another linear recursion; the fixed point is unchanged, only
             # convergence is faster (strong coupling at low temperature).
-            a = np.exp(-inc_t)
-            one_a = 1.0 - a
-            a_new = a + one_a * rt * beta[:-1]
-            np.clip(a_new, 0.05 * a, 1.0 - 0.05 * one_a, out=a_new)
+            a_new = a_th + one_a * rt * beta[:-1]
+            np.clip(a_new, 0.05 * a_th, 1.0 - 0.05 * one_a, out=a_new)
             b = one_a * (ta[:-1] + rt * (heat[:-1] - beta[:-1] * temp[:-1]))
             with np.errstate(divide="ignore", invalid="ignore"):
                 drive = np.where(a_new < 1.0, b / (1.0 - a_new), temp[:-1])
@@ -974,7 +1009,8 @@ def simulate(model: CellModel, time_s, current_A, *, soc0: float, temperature0_C
         temp = new
         if not model._t_dependent or change < thermal_tol_K or iterations >= max_thermal_iterations:
             break
-    ocv3 = model._ocv_cols(i_s, w_s, temp)
+    ocv3 = model._ocv_cols(i_s, w_s, temp, cache=cache)
+    del cache
     if hysteresis and model.has_hysteresis:
         h = _hysteresis_trajectory(model, cur, dt, eff, float(hysteresis0))
         ocv = _branch_ocv(ocv3, h)
@@ -1265,9 +1301,15 @@ def simulate_power(model: CellModel, time_s, power_W, *, n_series: int = 1, n_pa
     voltage.
 
     The loop is sequential on plain floats: parameters are looked up
-    vectorised along a predicted SOC/temperature trajectory, the loop is run,
-    and the lookup repeated on the new trajectory until SOC and temperature
-    agree to ``soc_tol`` / ``temperature_tol_K`` (2-4 passes).
+    vectorised along a predicted SOC/temperature trajectory (predictor:
+    ``I ~ P/OCV``), and inside the loop the OCV is evaluated exactly at the
+    actual SOC (it is piecewise linear in SOC, so the bracket value and
+    slope are carried) and the resistances are corrected to first order for
+    the actual temperature.  The lookup is repeated on the new trajectory
+    until SOC and temperature agree to ``soc_tol`` / ``temperature_tol_K``;
+    as the remaining parameter error is second order in those differences,
+    2 passes are usual (1370 steps: ~8 ms).  ``P = I V`` holds to rounding
+    in every pass.
 
     Parameters
     ----------
