@@ -74,6 +74,8 @@ def test_real_file_matches_raw(name, fmt, vhdr, ihdr, start, software, channel):
     if start is not None:
         assert df["unix_time_second"].iloc[0] == pytest.approx(start.timestamp() + t[0], abs=1e-3)
     # never-resetting charge / discharge totals agree with the net charge (Q-Qo)
+    # ((Q-Qo) also counts charge passed between the last recorded point of a step and the next
+    # step: 0.1 % of the step charge in gcpl.issue_149.mpt, < 1e-12 relative in the others)
     net = df["net_capacity_ah"].to_numpy()
     bal = df["charging_capacity_ah"].to_numpy() - df["discharging_capacity_ah"].to_numpy()
     scale = max(np.abs(net).max(), 1e-12)
@@ -103,6 +105,28 @@ def test_german_decimal_comma():
     dch = df[df["step_type"] == "CC_DCH"]["current_ampere"]
     assert chg.mean() == pytest.approx(2.9968e-5, rel=1e-3) and dch.mean() < 0
     assert meta.extra["encoding"] in ("cp1252", "latin-1")
+
+
+def test_german_twin_reads_like_the_english_export(tmp_path):
+    # what EC-Lab writes on a German Windows: decimal commas everywhere (preamble too) and
+    # one preamble line more (cf. yadg's mb.issue_95.de.mpt, 94 vs 93 header lines)
+    import re
+    src = shared_file("real_exports", "biologic", "mb.issue_95.mpt")
+    text = src.read_bytes().decode("latin-1")
+    text = re.sub(r"(\d)\.(\d)", r"\1,\2", text)
+    text = text.replace("Nb header lines : 93", "Nb header lines : 94")
+    text = text.replace("Modulo Bat\r\n", "Modulo Bat\r\nSprache : Deutsch\r\n").replace(
+        "Modulo Bat\n", "Modulo Bat\nSprache : Deutsch\n")
+    de = tmp_path / "mb.de.mpt"
+    de.write_bytes(text.encode("latin-1"))
+    df_en, meta_en = read(src)
+    df_de, meta_de = read(de)
+    assert meta_de.extra["header_line"] == 94 and not meta_de.warnings
+    assert list(df_de.columns) == list(df_en.columns)
+    for c in ("test_time_second", "voltage_volt", "current_ampere", "net_capacity_ah", "charging_capacity_ah"):
+        np.testing.assert_allclose(df_de[c], df_en[c], rtol=1e-12)
+    assert meta_de.start_time_utc == meta_en.start_time_utc
+    assert meta_de.extra["capacity_Ah"] == pytest.approx(1.3)
 
 
 def test_oxred_agrees_with_current_sign():

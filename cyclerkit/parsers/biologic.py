@@ -63,6 +63,8 @@ DATETIME_FORMATS = ("%m/%d/%Y %H:%M:%S.%f", "%m/%d/%Y %H:%M:%S", ISO_FORMAT)
 
 _META = {
     "start_time": (r"^Acquisition started on\s*:[ \t]*(?P<v>\d[^\n]*?)\s*$",),
+    # the same text again, kept raw: German exports write '14:36:53,355' (see _tidy_meta)
+    "start_time_raw": (r"^Acquisition started on\s*:[ \t]*(?P<v>\d[^\n]*?)\s*$",),
     "software_version": (r"^(?P<v>(?:EC|BT)-Lab for windows v[\d.]+)",
                          r"^(?P<v>(?:EC|BT)-Lab[^\n]*?v[\d.]+)[^\n]*\(software\)"),
     "channel": (r"^Run on channel\s*:[ \t]*(?P<v>\S+)",),
@@ -233,6 +235,17 @@ def _time_column(cols: dict[str, SourceColumn], meta: RecordMetadata) -> None:
 
 
 def _tidy_meta(meta: RecordMetadata) -> None:
+    raw = meta.extra.pop("start_time_raw", None)
+    if raw and "start_time_local" not in meta.extra:
+        for fmt in DATETIME_FORMATS:
+            try:
+                start = _dt.datetime.strptime(raw.replace(",", "."), fmt)
+            except ValueError:
+                continue
+            meta.extra["start_time_local"] = start.isoformat()
+            break
+        else:
+            meta.warn(f"'Acquisition started on : {raw}' is not a date the reader knows: no Unix time")
     if meta.software_version:
         meta.software_version = re.sub(r"\s+for windows\s+", " ", meta.software_version)
     cap = meta.extra.get("capacity_Ah")
