@@ -138,14 +138,35 @@ def _detect(path: Path, candidates: Iterable[str] | None = None):
     if not scored:
         first = head.lines[0][:80] if head.lines else ""
         tried = sorted(lay.name for lay in pool)
+        closest = _closest(head, pool)
         raise UnknownFormatError(str(path), f"not a known cycler export: first line {first!r}; no header "
-                                 f"matched the formats {tried} (use --format, or generic_csv with --map)")
+                                 f"matched the formats {tried}{closest} (use --format, or generic_csv with --map)")
     scored.sort(key=lambda s: (s[0], s[1]), reverse=True)
     best = scored[0]
     if len(scored) > 1 and abs(scored[1][0] - best[0]) < 1e-9 and scored[1][1] == best[1]:
         raise UnknownFormatError(str(path), f"ambiguous: formats {best[2]!r} and {scored[1][2]!r} fit the header "
                                  "equally well; choose one with --format")
     return best[2], head, best[3]
+
+
+def _closest(head, pool) -> str:
+    """'; closest: arbin_csv (line 1) lacks voltage (a column like ...)' for messages."""
+    from ._text import split_fields
+    best = None
+    for lay in pool:
+        for i, line in enumerate(head.lines[:60]):
+            for d in lay.delimiters:
+                if d not in line:
+                    continue
+                headers = split_fields(line, d, lay.header_prefix)
+                n, missing = lay.missing_required(headers)
+                if n >= 3 and missing and (best is None or n > best[0]):
+                    best = (n, lay, i, missing)
+    if best is None:
+        return ""
+    n, lay, i, missing = best
+    what = ", ".join(f"{c.target.split('_')[0]} (a column like {c.label!r})" for c in missing)
+    return f"; closest: {lay.name} (header on line {i + 1}, {n} columns recognised) but it lacks {what}"
 
 
 def read(path: str | Path, format: str | None = None, *, tz: str = "UTC",
@@ -178,6 +199,11 @@ def read(path: str | Path, format: str | None = None, *, tz: str = "UTC",
     (pandas.DataFrame, RecordMetadata)
     """
     p = Path(path)
+    from ._record import zone
+    try:
+        zone(tz)
+    except ParseError as exc:
+        raise ParseError(str(p), exc.reason) from None
     if column_map is not None or format == "generic_csv":
         return generic.read_generic_csv(p, column_map or {}, tz=tz, sheet=sheet)
     if format is not None:

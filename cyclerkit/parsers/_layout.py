@@ -40,6 +40,25 @@ def with_unit(name: str, *, unit_required: bool = False) -> str:
     return rf"(?:{name}){tail}"
 
 
+def describe_pattern(pattern: str) -> str:
+    """Readable words for a header pattern, for messages:
+    ``with_unit("Test[ _]?Time")`` -> ``Test Time (unit)``,
+    ``(?P<unit>m?Amps)`` -> ``Amps``."""
+    unit = ""
+    for tail in (_UNIT_TAIL, _UNIT_TAIL[:-1]):
+        if pattern.endswith(tail):
+            pattern, unit = pattern[: -len(tail)], " (unit)"
+            break
+    if pattern.startswith("(?:") and pattern.endswith(")"):
+        pattern = pattern[3:-1]
+    p = re.sub(r"\(\?P<unit>([^)]*)\)", lambda m: m.group(1).split("|")[0].replace("m?", ""), pattern)
+    for a, b in (("[ _]?", " "), ("[ _]", " "), (" ?", " "), ("\\s*", " "), ("\\s+", " ")):
+        p = p.replace(a, b)
+    p = p.split("|")[0]
+    p = re.sub(r"\\(.)", r"\1", p).replace("?", "").replace("#", "#")
+    return re.sub(r"\s+", " ", p).strip() + unit
+
+
 @dataclass(frozen=True)
 class Column:
     """How one canonical column is found in the source header.
@@ -74,6 +93,12 @@ class Column:
     unit: str | None = None
     kind: str = "float"
     required: bool = False
+
+    @property
+    def label(self) -> str:
+        """A readable example header for messages (``Voltage (V)``)."""
+        return describe_pattern(self.patterns[0]) + (f" ({self.unit})" if self.unit and "(?P<unit" not in
+                                                      self.patterns[0] else "")
 
     def match(self, header: str) -> re.Match | None:
         for p in self.patterns:
@@ -189,14 +214,25 @@ class Layout:
         return found
 
     def score(self, headers: list[str]) -> float:
-        """Header score in [0, 1]; 0 when a required column is missing."""
+        """Header score in [0, 1]; 0 when a required column is missing.
+
+        The larger of two fractions: how much of the layout's vocabulary the
+        header covers, and how much of the header the layout explains (a
+        schema-wide layout such as BDF covers little of its vocabulary but
+        explains every column of its own files)."""
         if not headers:
             return 0.0
         found = self.match_header(headers)
         if any(c.target not in found for c in self.required):
             return 0.0
         targets = {c.target for c in self.columns}
-        return len(found) / max(len(targets), 1)
+        named = sum(1 for h in headers if h)
+        return max(len(found) / max(len(targets), 1), len(found) / max(named, 1))
+
+    def missing_required(self, headers: list[str]) -> tuple[int, list["Column"]]:
+        """``(columns found, required columns missing)`` for messages."""
+        found = self.match_header(headers)
+        return len(found), [c for c in self.required if c.target not in found]
 
     def column(self, target: str) -> Column:
         for c in self.columns:

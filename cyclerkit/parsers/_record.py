@@ -252,11 +252,11 @@ def build_record(cols: dict[str, SourceColumn], layout: Layout, meta: RecordMeta
     if missing:
         wanted = []
         for t in missing:
-            try:
-                wanted.append(f"{t} (header like {layout.column(t).patterns[0]!r})")
-            except KeyError:
-                wanted.append(t)
-        raise ParseError(path, f"missing required column(s) for layout '{layout.name}': " + ", ".join(wanted))
+            specs = [c for c in layout.columns if c.target == t]
+            words = t.split("_")[0] if t != "test_time_second" else "test time"
+            examples = " or ".join(repr(c.label) for c in specs[:2])
+            wanted.append(f"{words} (a column like {examples})" if examples else words)
+        raise ParseError(path, f"missing required column(s) for format '{layout.name}': " + ", ".join(wanted))
 
     # numbers with units ------------------------------------------------------
     for target, sc in cols.items():
@@ -321,6 +321,8 @@ def build_record(cols: dict[str, SourceColumn], layout: Layout, meta: RecordMeta
     if unix is not None:
         out["unix_time_second"] = unix
     scale = meta.extra.pop("time_scale", None)
+    if scale:
+        out["test_time_second"] = out["test_time_second"] * scale
     if scale and "step_time_second" in out and meta.units.get("step_time_second") in ("duration string", None):
         out["step_time_second"] = out["step_time_second"] * scale
         meta.conversions.append(f"'{meta.column_map.get('step_time_second')}' scaled like the test time")
@@ -422,16 +424,16 @@ def _datetime_to_unix(sc: SourceColumn, layout: Layout, meta: RecordMetadata, tz
             return t0 + test_time
         wall = u[1] - u[0]
         for scale, unit in ((60.0, "minutes"), (3600.0, "hours"), (1e-3, "milliseconds")):
-            if span > 0 and abs(wall - scale * span) <= 2.0 + 0.01 * wall:
+            # only a long, consistent wall-clock span is evidence of a unit
+            if span > 0 and wall >= 60.0 and abs(wall - scale * span) <= 2.0 + 0.01 * wall:
                 # the "seconds" column holds another unit: the wall clock says which
-                test_time *= scale
                 meta.extra["time_scale"] = scale
                 hdr = meta.column_map.get("test_time_second", "test time")
                 meta.warn(f"column '{hdr}' holds {unit}, not seconds (wall clock '{sc.header}' spans "
                           f"{wall:.0f} s over {span:g} units); converted")
                 meta.conversions.append(f"'{hdr}' {unit} -> s (unit inferred from the wall clock)")
                 meta.conversions.append(f"unix_time_second = first '{sc.header}' ({fmt}, {tz}) + test time")
-                return u[0] - test_time[i0] + test_time
+                return u[0] + (test_time - test_time[i0]) * scale
         meta.warn(f"wall clock '{sc.header}' and test time disagree by {drift:.1f} s over the test: "
                   "unix_time_second taken from every timestamp")
     arr = full if time_only else as_text(raw)
@@ -484,6 +486,12 @@ def check_values(arrays: dict, meta: RecordMetadata, line_of: Callable[[int], in
             x[bad] = np.nan
             arrays[col] = x
     t = np.asarray(arrays["test_time_second"], dtype="float64")
+    nan_t = ~np.isfinite(t)
+    if nan_t.any():
+        k = int(np.flatnonzero(nan_t)[0])
+        meta.warn(f"column '{meta.column_map.get('test_time_second', 'test time')}': {int(nan_t.sum())} missing/NaN "
+                  f"test times (first at line {line_of(k)}); kept as NaN, time-order checks skip them")
+        t = t[~nan_t]
     if len(t) > 1:
         dt = np.diff(t)
         back = np.flatnonzero(dt < 0)

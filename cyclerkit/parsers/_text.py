@@ -200,8 +200,12 @@ def read_delimited(path: str | Path, layout: Layout, *, tz: str = "UTC", head: H
         raise ParseError(path, "file is empty")
     header = header or find_header(head, layout)
     if header is None:
-        wanted = ", ".join(c.patterns[0] for c in layout.required) or ", ".join(
-            c.patterns[0] for c in layout.columns[:4])
+        from . import _closest
+        closest = _closest(head, [layout])
+        wanted = ", ".join(repr(c.label) for c in (layout.required or layout.columns[:4]))
+        if closest:
+            raise ParseError(path, f"not readable as format '{layout.name}'"
+                             + closest.replace("; closest: " + layout.name, ":"))
         raise ParseError(path, f"no header line for format '{layout.name}' in the first "
                          f"{min(len(head.lines), MAX_HEADER_LINE)} lines (expected columns like {wanted})")
     meta = RecordMetadata(source_path=path, format=layout.name)
@@ -345,32 +349,102 @@ def _read_body(source, sample: bytes, names: list[str], mapping: dict, layout: L
                                     strings_can_be_null=True, decimal_point=decimal, quoted_strings_can_be_null=True)
 
     dropped: list[str] = []
+    if not sample.strip():
+        raise ParseError(path, f"no data rows after the header on line {first_line - 1}")
     try:
         stream = source.stream() if isinstance(source, _BodySource) else pa.py_buffer(source)
         table = pacsv.read_csv(stream, read_options=read_opts, parse_options=parse_opts,
                                convert_options=convert(types))
-    except pa.ArrowInvalid:
+    except pa.ArrowInvalid as exc:
+        if "Empty CSV" in str(exc):
+            raise ParseError(path, f"no data rows after the header on line {first_line - 1}") from None
         # slow path: everything as text, then find the offending cells
         invalid.clear()
         table, dropped = _read_body_as_text(body_bytes(), names, include, types, read_opts, parse_opts, convert,
-                                            path, first_line, line_numbers, headers, decimal)
-    body = body_bytes() if invalid else b""
-    for number, text in invalid[:20]:
-        if number:
-            lineno = first_line + number - 1
-        else:
-            pos = body.find(text.encode("utf-8", "replace")[:200])
-            lineno = first_line + body.count(b"\n", 0, pos) if pos >= 0 else None
-        if line_numbers is not None and lineno is not None and 0 <= lineno - first_line < len(line_numbers):
-            lineno = int(line_numbers[lineno - first_line])
-        where = f"line {lineno}" if lineno else "a line"
-        last = body.rstrip().rsplit(b"\n", 1)[-1].decode("latin-1", "replace")
-        if text.strip() and last.strip().endswith(text.strip()[-20:]):
-            dropped.append(f"{where}: last row is cut off ({len(text.split(delimiter))} of {len(names)} fields); "
-                           f"dropped (file truncated?)")
-        else:
-            dropped.append(f"{where}: row has {len(text.split(delimiter))} fields, expected {len(names)}; dropped")
+                                            path, first_line, line_numbers, headers, decimal, invalid)
+    if invalid:
+        body = body_bytes()
+        last_text = body.rstrip().rsplit(b"\n", 1)[-1].rstrip(b"\r").decode("latin-1", "replace")
+        for number, text in invalid[:20]:
+            lineno = _invalid_line(body, number, text, first_line, line_numbers)
+            where = f"line {lineno}" if lineno else "a line"
+            nf = len(text.split(delimiter))
+            is_last = bool(text.strip()) and last_text.strip() == text.strip()
+            if is_last and nf == len(headers) < len(names):
+                # the other rows carry a trailing delimiter; this complete last row does not
+                table = _append_row(table, text, delimiter, names, include, types, decimal)
+                continue
+            if is_last:
+                dropped.append(f"{where}: last row is cut off ({nf} of {len(names)} fields); dropped "
+                               "(file truncated?)")
+            else:
+                dropped.append(f"{where}: row has {nf} fields, expected {len(names)}; dropped")
+        if len(invalid) > 20:
+            dropped.append(f"... {len(invalid) - 20} more rows with a wrong number of fields dropped")
+    if not sample.endswith(b"\n") or (isinstance(source, _BodySource) and not _ends_with_newline(source.path)):
+        body = body_bytes()
+        if body.strip() and not body.endswith(b"\n") and _last_field_short(body, delimiter):
+            lineno = first_line + body.count(b"\n")
+            dropped.append(f"line {lineno}: the last line has no line terminator and its last field is shorter "
+                           "than in the rows before: it may be cut off mid-row (its values were kept: check them)")
     return table, dropped
+
+
+def _last_field_short(body: bytes, delimiter: str) -> bool:
+    """True when the unterminated last line's last field is shorter than the
+    same field in every one of the rows before it (a number cut off)."""
+    tail = body[-20000:].split(b"\n")
+    lines = [ln.rstrip(b"\r") for ln in tail[1:] if ln.strip()]
+    if len(lines) < 2:
+        return False
+    d = delimiter.encode()
+    last = lines[-1].split(d)
+    prev = [ln.split(d) for ln in lines[-21:-1]]
+    prev = [p for p in prev if len(p) == len(last)]
+    if not prev:
+        return True  # field count differs: reported as a short row already, or cut
+    return len(last[-1].strip()) < min(len(p[-1].strip()) for p in prev)
+
+
+def _ends_with_newline(path: str) -> bool:
+    with open(path, "rb") as fh:
+        fh.seek(0, 2)
+        if fh.tell() == 0:
+            return True
+        fh.seek(-1, 2)
+        return fh.read(1) == b"\n"
+
+
+def _invalid_line(body: bytes, number, text: str, first_line: int, line_numbers) -> int | None:
+    """File line of a row pyarrow rejected (its row number is unknown when
+    reading in parallel: find the text)."""
+    if number:
+        lineno = first_line + number - 1
+    else:
+        pos = body.find(text.encode("utf-8", "replace")[:200])
+        lineno = first_line + body.count(b"\n", 0, pos) if pos >= 0 else None
+    if line_numbers is not None and lineno is not None and 0 <= lineno - first_line < len(line_numbers):
+        lineno = int(line_numbers[lineno - first_line])
+    return lineno
+
+
+def _append_row(table: pa.Table, text: str, delimiter: str, names: list[str], include: list[str], types: dict,
+                decimal: str) -> pa.Table:
+    fields = text.rstrip("\r").split(delimiter)
+    row = {}
+    for name in include:
+        k = names.index(name)
+        raw = fields[k].strip().strip('"') if k < len(fields) else ""
+        if types[name] == pa.float64():
+            try:
+                val = float(raw.replace(",", ".") if decimal == "," else raw)
+            except ValueError:
+                val = None
+            row[name] = pa.array([val], type=pa.float64())
+        else:
+            row[name] = pa.array([raw or None], type=pa.string())
+    extra = pa.table(row).select(table.column_names).cast(table.schema)
+    return pa.concat_tables([table, extra]).combine_chunks()
 
 
 def _sniff_decimal(sample: bytes, delimiter: str) -> str:
@@ -382,7 +456,7 @@ def _sniff_decimal(sample: bytes, delimiter: str) -> str:
 
 
 def _read_body_as_text(body, names, include, types, read_opts, parse_opts, convert, path, first_line,
-                       line_numbers, headers, decimal) -> tuple[pa.Table, list[str]]:
+                       line_numbers, headers, decimal, invalid) -> tuple[pa.Table, list[str]]:
     text_types = {k: pa.string() for k in types}
     table = pacsv.read_csv(io.BytesIO(body), read_options=read_opts, parse_options=parse_opts,
                            convert_options=convert(text_types))
@@ -406,7 +480,9 @@ def _read_body_as_text(body, names, include, types, read_opts, parse_opts, conve
             r = int(np.flatnonzero(bad & ~is_hdr)[0])
             first_bad = (r, k, str(s.iloc[r]))
         series[k] = num.to_numpy("float64", na_value=np.nan)
-    line_of = (lambda r: int(line_numbers[r])) if line_numbers is not None else _exact_line_mapper(body, first_line)
+    skipped = {_invalid_line(body, num, text, first_line, None) for num, text in invalid}
+    line_of = (lambda r: int(line_numbers[r])) if line_numbers is not None else _exact_line_mapper(
+        body, first_line, skipped)
     dropped = []
     if header_rows.any():
         r = int(np.flatnonzero(header_rows)[0])
@@ -431,10 +507,12 @@ def _read_body_as_text(body, names, include, types, read_opts, parse_opts, conve
     return pa.table(arrays), dropped
 
 
-def _exact_line_mapper(body: bytes, first_line: int):
-    """Map a data-row index to its file line, skipping blank lines (error path only)."""
+def _exact_line_mapper(body: bytes, first_line: int, skipped: set | None = None):
+    """Map a data-row index to its file line, skipping blank lines and rows
+    the reader dropped (error path only)."""
     lines = body.split(b"\n")
-    nonblank = np.flatnonzero([bool(ln.strip()) for ln in lines])
+    skipped = skipped or set()
+    nonblank = np.array([k for k, ln in enumerate(lines) if ln.strip() and first_line + k not in skipped])
     return lambda r: int(first_line + nonblank[r]) if r < len(nonblank) else first_line + r
 
 

@@ -136,6 +136,8 @@ def _read_sheets(path: Path, wb, sheets: list[str], layouts: tuple[Layout, ...],
             else:
                 values = np.array([None if v == "" else str(v) for v in raw], dtype=object)
             cols[target] = SourceColumn(values, headers[idx], unit, spec)
+        if layout.fixup is not None:
+            layout.fixup(cols, m)
         df = build_record(cols, layout, m, tz=tz, first_line=hdr_idx + 2)
         m.extra["header_row"] = hdr_idx + 1
         frames.append(df)
