@@ -170,6 +170,19 @@ def test_timestamps_in_time_column_and_time_zone():
     assert df["current_ampere"].iloc[1] == pytest.approx(0.44993811)
 
 
+def test_timestamps_with_decimal_comma(tmp_path):
+    import re
+    src = shared_file("real_exports", "biologic", "Sample_data_biologic_timestamped.txt")
+    text = re.sub(r"(\d)\.(\d)", r"\1,\2", src.read_text(encoding="utf-8"))
+    de = tmp_path / "de.txt"
+    de.write_text(text, encoding="utf-8")
+    df_en, _ = read(src)
+    df_de, meta = read(de)
+    np.testing.assert_allclose(df_de["unix_time_second"], df_en["unix_time_second"])
+    np.testing.assert_allclose(df_de["current_ampere"], df_en["current_ampere"])
+    assert meta.start_time_utc == dt.datetime(2024, 11, 20, 11, 38, 41, 707000, tzinfo=UTC)
+
+
 @pytest.mark.parametrize("name,fmt", [(f[0], f[1]) for f in FILES] + [
     ("Sample_data_biologic_timestamped.txt", "biologic_mpt")])
 def test_detected_from_content(name, fmt, tmp_path):

@@ -230,7 +230,10 @@ def _time_column(cols: dict[str, SourceColumn], meta: RecordMetadata) -> None:
         return
     # absolute wall-clock timestamps in the 'time/s' column
     del cols["test_time_second"]
-    cols["_datetime"] = dataclasses.replace(sc, unit=None, spec=Column("_datetime", (), kind="datetime"))
+    # German exports write the milliseconds with a decimal comma: '11:38:41,707'
+    stamps = pd.Series(sc.values, dtype="string").str.replace(r"(:\d\d),(\d)", r"\1.\2", regex=True)
+    cols["_datetime"] = SourceColumn(stamps.to_numpy(dtype=object, na_value=None), sc.header, None,
+                                     Column("_datetime", (), kind="datetime"))
     meta.conversions.append(f"'{sc.header}' holds wall-clock timestamps, not seconds: test time derived from them")
 
 
