@@ -51,8 +51,18 @@ def _edge(t: np.ndarray, v: np.ndarray, i: np.ndarray, pre: int, post_lo: int, p
     return b, post
 
 
+def _line_at(t: np.ndarray, v: np.ndarray, idx: np.ndarray, t_eval: float) -> float:
+    """Value at *t_eval* of a straight line through samples *idx* (their mean
+    when fewer than 3 or no time spread): averages the voltage noise of the
+    samples next to an edge without assuming the voltage is flat."""
+    if len(idx) < 3 or np.ptp(t[idx]) <= 0:
+        return float(np.mean(v[idx]))
+    p = np.polyfit(t[idx] - t_eval, v[idx], 1)
+    return float(p[1])
+
+
 def r0_points(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, *,
-              min_delta_current_A: float | None = None) -> pd.DataFrame:
+              min_delta_current_A: float | None = None, n_fit: int = 5) -> pd.DataFrame:
     """R0 at every rest/load current edge.
 
     Parameters
@@ -65,12 +75,19 @@ def r0_points(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, *,
         SOC per row.
     min_delta_current_A : float, optional
         Smallest current step used (default: 5 x the rest threshold).
+    n_fit : int
+        Samples on each side of the edge (same step, same current level)
+        through which a straight line is fitted to read the voltage at the
+        before / after sample, for ``r0_fit_ohm``.
 
     Returns
     -------
     DataFrame
         One row per edge: ``step`` (the loaded step), ``soc`` (before the
-        edge), ``r0_ohm``, ``direction`` ('charge'/'discharge': sign of the
+        edge), ``r0_ohm`` (from the two raw samples: the conventional value),
+        ``r0_fit_ohm`` (from line-fitted voltages on each side: less noisy
+        where the voltage moves slowly over ``n_fit`` samples, biased where
+        sub-second dynamics are visible, as in the Panasonic data), ``direction`` ('charge'/'discharge': sign of the
         loaded step's current), ``edge`` ('on' = rest to load, 'off' = load to
         rest), ``delta_current_A``, ``delta_voltage_V``, ``sample_delay_s``,
         ``current_A`` (median of the loaded step), ``t_edge_s``,
@@ -123,17 +140,29 @@ def r0_points(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, *,
             continue
         p0, p1 = picked
         di = i[p1] - i[p0]
-        dv = v[p1] - v[p0]
+        dv_raw = v[p1] - v[p0]
         if abs(di) < 1e-12:
             continue
+        # noise-averaged voltages just before / after the edge: line fits over n_fit samples of the
+        # same step and current level, read at the before / after sample times
+        # (step k is the one before the edge for both edge kinds)
+        idx0 = np.arange(max(int(starts[k]), p0 - n_fit + 1), p0 + 1)
+        idx0 = idx0[np.abs(i[idx0] - i[p0]) <= 0.1 * abs(di)]
+        idx1 = np.arange(p1, min(int(post_hi), p1 + max(n_fit, 1)))
+        idx1 = idx1[np.abs(i[idx1] - i[p1]) <= 0.1 * abs(di)]
+        if n_fit > 1 and len(idx0) and len(idx1):
+            dv = _line_at(t, v, idx1, t[p1]) - _line_at(t, v, idx0, t[p0])
+        else:
+            dv = dv_raw
         rows.append({
             "step": int(steps["step"].iloc[load]),
             "soc": float(soc[p0]),
-            "r0_ohm": float(dv / di),
+            "r0_ohm": float(dv_raw / di),
+            "r0_fit_ohm": float(dv / di),
             "direction": "charge" if med[load] > 0 else "discharge",
             "edge": edge,
             "delta_current_A": float(di),
-            "delta_voltage_V": float(dv),
+            "delta_voltage_V": float(dv_raw),
             "sample_delay_s": float(t[p1] - t[p0]),
             "current_A": float(med[load]),
             "t_edge_s": float(t[p0]),
