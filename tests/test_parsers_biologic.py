@@ -218,3 +218,24 @@ def test_accumulate_resetting_hand_case():
     q = np.array([0.0, 1.0, 2.0, 3.0, 0.5, 2.0, 2.0 - 1e-12])
     out = accumulate_resetting(q)
     np.testing.assert_allclose(out, [0, 1, 2, 3, 3.5, 5.0, 5.0 - 1e-12])
+
+
+def _three_electrode(tmp_path, with_ecell):
+    cols = ["mode", "ox/red", "Ns", "time/s", "Ewe/V", "Ece/V"] + (["Ecell/V"] if with_ecell else []) + ["I/mA"]
+    rows = [[1, 1, 1, t, 3.9 + 0.01 * t, -0.1 - 0.001 * t] + ([4.0 + 0.011 * t] if with_ecell else []) + [100.0]
+            for t in range(5)]
+    text = "\t".join(cols) + "\t\n" + "\n".join("\t".join(f"{x:.6E}" if isinstance(x, float) else str(x) for x in r)
+                                                  for r in rows) + "\n"
+    p = tmp_path / "three.mpt"
+    p.write_text("EC-Lab ASCII FILE\nNb header lines : 4\n\n" + text)
+    return p
+
+
+def test_three_electrode_cell_voltage(tmp_path):
+    # Ecell wins over Ewe where both are there; otherwise Ewe - Ece is the cell voltage
+    df, _ = read(_three_electrode(tmp_path, with_ecell=True))
+    np.testing.assert_allclose(df["voltage_volt"], 4.0 + 0.011 * np.arange(5))
+    df, meta = read(_three_electrode(tmp_path, with_ecell=False))
+    np.testing.assert_allclose(df["voltage_volt"], (3.9 + 0.01 * np.arange(5)) - (-0.1 - 0.001 * np.arange(5)))
+    assert any("Ece" in c for c in meta.conversions)
+    np.testing.assert_allclose(df["current_ampere"], 0.1)

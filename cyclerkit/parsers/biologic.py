@@ -105,7 +105,11 @@ BIOLOGIC_MPT = _TrailingTabLayout(
     columns=(
         # read as text: some BT-Lab exports write absolute timestamps here (see _fixup)
         Column("test_time_second", (r"time/(?P<unit>s)",), "time", kind="str", required=True),
-        Column("voltage_volt", (r"<?(?:Ewe|Ecell)>?/(?P<unit>m?V)",), "voltage", required=True),
+        # the cell voltage first: 3-electrode files carry Ewe (WE vs reference) next to it
+        Column("voltage_volt", (r"<?Ecell>?/(?P<unit>m?V)", r"<?Ewe-Ece>?/(?P<unit>m?V)"), "voltage",
+               required=True),
+        Column("voltage_volt", (r"<?Ewe>?/(?P<unit>m?V)",), "voltage", required=True),
+        Column("_ece", (r"<?Ece>?/(?P<unit>m?V)",), "voltage"),
         Column("current_ampere", (r"<?I>?/(?P<unit>[mµu]?A)",), "current", required=True),
         Column("step_id", (r"Ns",), kind="int"),
         Column("cycle_count", (r"cycle number",), kind="int"),
@@ -211,6 +215,9 @@ def _fixup(cols: dict[str, SourceColumn], meta: RecordMetadata) -> None:
         cols["imaginary_impedance_ohm"] = SourceColumn(-np.asarray(mz.values, dtype="float64"), mz.header,
                                                        mz.unit, _spec("imaginary_impedance_ohm", mz.spec))
         meta.conversions.append(f"'{mz.header}' negated -> imaginary_impedance_ohm = Im(Z)")
+    ece = cols.pop("_ece", None)
+    if ece is not None and re.match(r"<?Ewe>?/", cols["voltage_volt"].header):
+        _cell_voltage(cols, ece, meta)
     current = np.asarray(cols["current_ampere"].values, dtype="float64")
     oxred = cols.pop("_oxred", None)
     if oxred is not None:
@@ -219,6 +226,17 @@ def _fixup(cols: dict[str, SourceColumn], meta: RecordMetadata) -> None:
     if mode is not None:
         cols["step_type"] = SourceColumn(_step_types(np.asarray(mode.values, dtype="float64"), current, eis),
                                          mode.header, None, Column("step_type", (), kind="str"))
+
+
+def _cell_voltage(cols: dict[str, SourceColumn], ece: SourceColumn, meta: RecordMetadata) -> None:
+    """Cell voltage Ewe - Ece of a 3-electrode record without an Ecell column."""
+    from . import _units
+    we = cols["voltage_volt"]
+    f_we = _units.factor("voltage", we.unit or "V") or 1.0
+    f_ce = _units.factor("voltage", ece.unit or "V") or 1.0
+    v = (np.asarray(we.values, dtype="float64") * f_we - np.asarray(ece.values, dtype="float64") * f_ce) / f_we
+    cols["voltage_volt"] = dataclasses.replace(we, values=v, header=f"{we.header} - {ece.header}")
+    meta.conversions.append(f"voltage_volt = '{we.header}' - '{ece.header}' (cell voltage of a 3-electrode record)")
 
 
 def _time_column(cols: dict[str, SourceColumn], meta: RecordMetadata) -> None:
