@@ -841,6 +841,19 @@ class SimulationResult:
     r0_ohm: np.ndarray
     thermal_iterations: int = 0
 
+    def to_frame(self):
+        """The run as a canonical cyclerkit DataFrame (``test_time_second``,
+        ``voltage_volt``, ``current_ampere``, ``surface_temperature_celsius``)
+        plus ``soc``, ``ocv_volt``, ``heat_watt`` and ``v_rc{k}_volt``."""
+        import pandas as pd
+
+        cols = {"test_time_second": self.time_s, "voltage_volt": self.voltage_V,
+                "current_ampere": self.current_A, "surface_temperature_celsius": self.temperature_C,
+                "soc": self.soc, "ocv_volt": self.ocv_V, "heat_watt": self.heat_W}
+        for k in range(self.v_rc_V.shape[0]):
+            cols[f"v_rc{k + 1}_volt"] = self.v_rc_V[k]
+        return pd.DataFrame(cols)
+
     def final_state(self) -> dict[str, Any]:
         """State at the last sample, as keyword arguments for a following
         :func:`simulate` call that starts at that same instant."""
@@ -895,7 +908,7 @@ def _branch_ocv(ocv3: np.ndarray, h: np.ndarray) -> np.ndarray:
 
 def simulate(model: CellModel, time_s, current_A, *, soc0: float, temperature0_C: float | None = None,
              ambient_C=25.0, thermal: bool = True, hysteresis: bool = True, v_rc0_V=None,
-             hysteresis0: float = 0.0, max_thermal_iterations: int = 8,
+             hysteresis0: float = 0.0, max_thermal_iterations: int = 12,
              thermal_tol_K: float = 1e-3) -> SimulationResult:
     """Simulate the cell's terminal voltage for a current profile.
 

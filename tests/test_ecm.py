@@ -121,37 +121,65 @@ def test_thermal_steady_state_is_rt_times_i2_rtotal():
     assert np.all(iso.temperature_C == 20.0)
 
 
-def test_thermal_coupling_matches_sequential_reference():
-    from cyclerkit.synthetic import reference_cell
-    cell = reference_cell("nmc")
-    t = np.arange(0.0, 4000.0, 1.0)
-    cur = np.where((t // 200) % 2 == 0, -6.0, 3.0)
-    res = simulate(cell, t, cur, soc0=0.7, ambient_C=0.0, thermal_tol_K=1e-7)
-    # sequential reference: simulate_voltage-free path via simulate_power at zero limits
-    # is not a current drive, so step by hand here with lookup()
-    soc, temp = 0.7, 0.0
-    v = np.zeros(2)
-    ct, rt = cell.heat_capacity_J_per_K, cell.thermal_resistance_K_per_W
-    volts = []
-    h = 0.0
+def sequential_reference(cell, t, cur, soc0, ambient, h0=0.0):
+    """Per-sample loop straight from the model equations (slow, obvious)."""
+    n_rc = cell.n_rc
+    soc, temp, h = soc0, ambient, h0
+    v = np.zeros(n_rc)
+    q = 3600.0 * cell.capacity_Ah
+    thermal = not cell.isothermal
+    volts, temps = [], []
     for k in range(t.size):
         p = cell.lookup(soc, temp)
-        volts.append(float(p["ocv_V"]) + h * 0 + cur[k] * float(p["r0_ohm"]) - v.sum())
+        mean = float(p["ocv_V"])
+        ocv = mean + (h * (float(p["ocv_charge_V"]) - mean) if h > 0
+                      else h * (mean - float(p["ocv_discharge_V"])))
+        r0 = float(p["r0_ohm"])
+        volts.append(ocv + cur[k] * r0 - v.sum())
+        temps.append(temp)
         if k + 1 == t.size:
             break
-        r = np.array([float(p["r1_ohm"]), float(p["r2_ohm"])])
-        tau = np.array([float(p["tau1_s"]), float(p["tau2_s"])])
-        heat = cur[k] ** 2 * float(p["r0_ohm"]) + np.sum(v ** 2 / r)
-        a = np.exp(-1.0 / tau)
+        dt = t[k + 1] - t[k]
+        r = np.array([float(p[f"r{j}_ohm"]) for j in range(1, n_rc + 1)])
+        tau = np.array([float(p[f"tau{j}_s"]) for j in range(1, n_rc + 1)])
+        heat = cur[k] ** 2 * r0 + np.sum(v ** 2 / r)
+        a = np.exp(-dt / tau)
         v = v * a + r * (1 - a) * (-cur[k])
-        soc += (cell.coulombic_efficiency if cur[k] > 0 else 1.0) * cur[k] / (3600 * cell.capacity_Ah)
-        at = math.exp(-1.0 / (rt * ct))
-        temp = at * temp + (1 - at) * (0.0 + rt * heat)
-    volts = np.array(volts)
-    nohyst = simulate(cell, t, cur, soc0=0.7, ambient_C=0.0, thermal_tol_K=1e-7, hysteresis=False)
-    assert np.max(np.abs(nohyst.voltage_V - volts)) < 1e-6
-    assert res.temperature_C.max() > 1.0              # it did heat up
-    assert res.thermal_iterations >= 2
+        eff = cell.coulombic_efficiency if cur[k] > 0 else 1.0
+        soc += eff * cur[k] * dt / q
+        if cur[k] != 0:
+            dh = math.exp(-abs(eff * cur[k] * dt) / (q * cell.hysteresis_soc_scale))
+            h = math.copysign(1.0, cur[k]) + (h - math.copysign(1.0, cur[k])) * dh
+        if thermal:
+            ct, rt = cell.heat_capacity_J_per_K, cell.thermal_resistance_K_per_W
+            at = math.exp(-dt / (rt * ct))
+            temp = at * temp + (1 - at) * (ambient + rt * heat)
+    return np.array(volts), np.array(temps)
+
+
+@pytest.mark.parametrize("chem, n_rc, ambient", [("nmc", 2, 0.0), ("lfp", 1, 25.0), ("nmc", 3, -30.0),
+                                                 ("lfp", 2, 70.0)])
+def test_simulate_matches_sequential_reference(chem, n_rc, ambient):
+    from cyclerkit.synthetic import reference_cell
+    cell = reference_cell(chem, n_rc=n_rc)
+    rng = np.random.default_rng(n_rc)
+    t = np.cumsum(np.r_[0.0, rng.uniform(0.2, 3.0, 2999)])          # irregular logging
+    cur = np.repeat(rng.choice([-6.0, -3.0, 0.0, 1.5, 3.0], 30), 100)
+    want_v, want_t = sequential_reference(cell, t, cur, 0.6, ambient, h0=-1.0)
+    res = simulate(cell, t, cur, soc0=0.6, ambient_C=ambient, hysteresis0=-1.0, thermal_tol_K=1e-8,
+                   max_thermal_iterations=40)
+    assert np.max(np.abs(res.temperature_C - want_t)) < 1e-6
+    default = simulate(cell, t, cur, soc0=0.6, ambient_C=ambient, hysteresis0=-1.0)
+    assert default.thermal_iterations < 12
+    assert np.max(np.abs(default.temperature_C - want_t)) < 2e-3
+    assert np.max(np.abs(res.voltage_V - want_v)) < 1e-7
+    assert res.temperature_C.max() > ambient + 0.5                     # it did heat up
+    # power mode on the same trajectory: P = I V reproduces the current
+    p = res.current_A * res.voltage_V
+    pw = simulate_power(cell, t, p, soc0=0.6, ambient_C=ambient, hysteresis0=-1.0, v_min_V=0.0,
+                        v_max_V=10.0, soc_tol=1e-12, temperature_tol_K=1e-9, max_iterations=10)
+    assert not pw.limited.any()
+    assert np.max(np.abs(pw.cell_current_A - cur)) < 1e-6
 
 
 def test_hysteresis_branches_after_charge_and_discharge():
