@@ -70,6 +70,35 @@ def _fastsim(cycle, repeats: int) -> tuple[str, float | None, float | None]:
     return info, med, best
 
 
+def _fastsim_road_check(cycle) -> str:
+    """Our road load with FASTSim's Leaf chassis against FASTSim's own
+    tractive power on the same cycle (physics cross-check, not timing)."""
+    import fastsim as fsim
+
+    from cyclerkit.vehicle import VehicleBody
+
+    veh = fsim.Vehicle.from_resource("2016 Nissan Leaf 30 kWh thrml.yaml")
+    veh.set_save_interval(1)
+    sd = fsim.SimDrive(veh, fsim.Cycle.from_resource("udds.csv"))
+    (sd.run if hasattr(sd, "run") else sd.walk)()
+    out = sd.to_dict()["veh"]
+    h, ch = out["history"], out["chassis"]
+    m = float(out["mass_kilograms"])
+    # FASTSim's wheel-inertia power is an equivalent mass n I / r^2 on m a
+    inert = ch["num_wheels"] * ch["wheel_inertia_kilogram_square_meters"] / ch["wheel_radius_meters"] ** 2
+    body = VehicleBody(mass_kg=m, drag_coefficient=ch["drag_coef"], frontal_area_m2=ch["frontal_area_square_meters"],
+                       rolling_f1=ch["wheel_rr_coef"], wheel_radius_m=ch["wheel_radius_meters"], gear_ratio=1.0,
+                       rotating_mass_factor=1 + inert / m,
+                       air_density_kg_m3=float(np.mean(h["air_density_kilograms_per_cubic_meter"])))
+    load = road_load(cycle, body)
+    ours = load.tractive_force_N * load.speed_m_s
+    theirs = np.asarray(h["pwr_tractive_for_cyc_watts"], float)[1:]
+    e_o, e_t = np.maximum(ours, 0).sum() / 3.6e6, np.maximum(theirs, 0).sum() / 3.6e6
+    return (f"road-load cross-check on UDDS with FASTSim's Leaf chassis: positive tractive energy "
+            f"{e_o:.4f} kWh (cyclerkit) vs {e_t:.4f} kWh (FASTSim), {100 * (e_o / e_t - 1):+.2f} %; "
+            f"max per-step difference {np.abs(ours - theirs).max():.0f} W")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=20)
@@ -84,25 +113,29 @@ def main() -> None:
         veh = load_vehicle(vname)
         med, best = _time(lambda: simulate_drive(udds, veh, cell), args.repeats)
         results[vname] = med
+        r1 = simulate_drive(udds, veh, cell)
+        wh_km = r1.energy["battery_net_discharge_Wh"] / r1.energy["distance_km"]
         mech, _ = _time(lambda: battery_power_demand(drivetrain(road_load(udds, veh.body), veh.body,
                                                                 veh.motor).motor_electrical_power_W,
                                                      veh.dcdc_efficiency, veh.body.accessory_W),
                         args.repeats)
         ok = "OK" if med < 0.020 else "ABOVE TARGET"
         print(f"{vname:9s} 1 x UDDS:   {med * 1e3:7.2f} ms ({best * 1e3:.2f})  = {med / hours1 * 1e3:7.1f} ms per "
-              f"simulated hour  [target < 20 ms: {ok}]; mechanics + maps alone {mech * 1e3:.2f} ms")
+              f"simulated hour  [target < 20 ms: {ok}]; mechanics + maps alone {mech * 1e3:.2f} ms; "
+              f"{wh_km:.1f} Wh/km at the battery")
         rep = max(2, args.repeats // 10)
         # 100 UDDS are 1200 km: give the pack enough parallel strings not to run empty
-        big = replace(veh, pack=replace(veh.pack, n_parallel=veh.pack.n_parallel * 12))
+        big = replace(veh, pack=replace(veh.pack, n_parallel=veh.pack.n_parallel * 16))
         med100, best100 = _time(lambda: simulate_drive(udds100, big, cell), rep)
         r100 = simulate_drive(udds100, big, cell)
         print(f"{vname:9s} 100 x UDDS: {med100:7.3f} s  ({best100:.3f})  = {med100 / 100 * 1e3:7.2f} ms per UDDS, "
-              f"{med100 / (100 * hours1) * 1e3:7.1f} ms per simulated hour (pack x12 parallel; final SOC "
+              f"{med100 / (100 * hours1) * 1e3:7.1f} ms per simulated hour (pack x16 parallel; final SOC "
               f"{r100.profile['soc'].iloc[-1]:.3f}, cannot follow {r100.limits['cannot_follow_s']:.0f} s)")
     info, fmed, fbest = _fastsim(udds, args.repeats)
     print()
     print(info)
     if fmed is not None:
+        print(_fastsim_road_check(udds))
         print(f"FASTSim   1 x UDDS:   {fmed * 1e3:7.2f} ms ({fbest * 1e3:.2f}) = {fmed / hours1 * 1e3:.1f} ms per "
               f"simulated hour; cyclerkit leaf / FASTSim time ratio = {results['leaf'] / fmed:.2f} "
               f"(< 1: cyclerkit faster; FASTSim also runs its thermal and HVAC models)")
