@@ -172,7 +172,7 @@ def _closest(head, pool) -> str:
 def read(path: str | Path, format: str | None = None, *, tz: str = "UTC",
          column_map: dict[str, str] | None = None, record: str | None = None,
          sheet: str | None = None, candidates: Iterable[str] | None = None,
-         ) -> tuple[pd.DataFrame, RecordMetadata]:
+         cache: bool | str | Path = False) -> tuple[pd.DataFrame, RecordMetadata]:
     """Read a cycler export into the canonical record.
 
     Parameters
@@ -193,12 +193,20 @@ def read(path: str | Path, format: str | None = None, *, tz: str = "UTC",
         temperatures): which one, e.g. ``"T25/Cell1"``.
     sheet
         For workbooks with several channel sheets: which one.
+    cache
+        Keep the parsed record as Parquet and reuse it while the file is
+        unchanged (same size and modification time, same options):
+        ``True`` uses ``$CYCLERKIT_CACHE`` or ``~/.cache/cyclerkit``; a
+        path names the cache folder.
 
     Returns
     -------
     (pandas.DataFrame, RecordMetadata)
     """
     p = Path(path)
+    if cache:
+        return _read_cached(p, cache, format=format, tz=tz, column_map=column_map, record=record, sheet=sheet,
+                            candidates=candidates)
     from ._record import zone
     try:
         zone(tz)
@@ -219,6 +227,38 @@ def read(path: str | Path, format: str | None = None, *, tz: str = "UTC",
         if kind in TEXT_LAYOUTS:
             return read_delimited(p, TEXT_LAYOUTS[kind], tz=tz, head=head, header=hm)
     return _read_binary(p, kind, tz=tz, record=record, sheet=sheet)
+
+
+def _read_cached(p: Path, cache, **kwargs):
+    import hashlib
+    import json
+    import os
+
+    from .. import __version__
+    from .parquet import read_parquet, write_parquet
+    folder = Path(cache) if not isinstance(cache, bool) else Path(
+        os.environ.get("CYCLERKIT_CACHE", Path.home() / ".cache" / "cyclerkit"))
+    try:
+        st = p.stat()
+    except OSError:
+        raise ParseError(str(p), "no such file") from None
+    key = json.dumps([str(p.resolve()), st.st_size, st.st_mtime_ns, __version__,
+                      {k: (sorted(v) if isinstance(v, (list, tuple)) else v) for k, v in kwargs.items()}],
+                     default=str)
+    target = folder / f"{p.name}.{hashlib.sha1(key.encode()).hexdigest()[:16]}.parquet"
+    if target.exists():
+        try:
+            df, meta = read_parquet(target)
+            meta.extra["cache"] = str(target)
+            return df, meta
+        except ParseError:
+            pass  # a damaged cache entry is re-made below
+    df, meta = read(p, **kwargs)
+    try:
+        write_parquet(df, meta, target)
+    except OSError as exc:
+        meta.warn(f"could not write the Parquet cache {target}: {exc}")
+    return df, meta
 
 
 def _read_binary(p: Path, kind: str, *, tz: str, record: str | None, sheet: str | None):
