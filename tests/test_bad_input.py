@@ -114,8 +114,6 @@ def test_missing_file_and_folder(tmp_path):
         cyclerkit.read(tmp_path)
 
 
-@pytest.mark.xfail(strict=True, reason="a header with no data rows leaks pyarrow.lib.ArrowInvalid('Empty CSV file') "
-                   "from _text._read_body instead of a ParseError naming the file")
 def test_header_only_file(tmp_path):
     err = read_error(write(tmp_path, "header_only.csv", [ARBIN_HEADER], end=""))
     assert "no data" in str(err).lower()
@@ -148,9 +146,6 @@ def test_cut_off_mid_row_maccor(tmp_path):
     assert any("line 11" in w and "cut off" in w for w in meta.warnings), meta.warnings
 
 
-@pytest.mark.xfail(strict=True, reason="a file cut inside the last field of its last row ('...,1.5,3.' with no final "
-                   "newline) is read as a complete row (voltage 3.0 instead of 3.58) without any warning; a last line "
-                   "without a line terminator should at least be flagged as possibly cut off, with its line number")
 def test_cut_off_inside_last_number_is_flagged(tmp_path):
     lines = arbin_text(10)
     lines.append(arbin_row(11, 11.0, v="3.58")[:-3])  # '...,1.5,3.'
@@ -180,22 +175,17 @@ def test_missing_required_column_forced_format_names_it(tmp_path, drop, word):
     assert word in str(err).lower()
 
 
-@pytest.mark.xfail(strict=True, reason="with format= forced, a missing required column is reported by listing the "
-                   "layout's raw regular expressions ('(?:Test[ _]?Time)\\s*(?:[\\(\\[]\\s*(?P<unit>...') for ALL "
-                   "required columns instead of naming the one that is missing")
 def test_missing_required_column_message_is_plain_words(tmp_path):
     lines = arbin_text(3)
     lines = [",".join(ln.split(",")[:-1]) for ln in lines]  # drop Voltage (V)
     err = read_error(write(tmp_path, "missing.csv", lines), format="arbin_csv")
     msg = str(err)
-    assert "(?" not in msg and "\\s" not in msg
-    assert "Voltage" in msg
-    assert "Current" not in msg  # Current (A) is present
+    assert "(?" not in msg and "\\s" not in msg  # no raw regular expressions
+    lacks = msg.lower().split("lacks", 1)
+    assert len(lacks) == 2 and "voltage" in lacks[1], msg
+    assert "current" not in lacks[1]  # Current (A) is present
 
 
-@pytest.mark.xfail(strict=True, reason="without format=, an Arbin header lacking only 'Voltage (V)' gives "
-                   "UnknownFormatError 'no header matched the formats [...]' that does not say the closest format "
-                   "(arbin_csv) lacks a voltage column")
 def test_missing_required_column_detected_names_it(tmp_path):
     lines = [",".join(ln.split(",")[:-1]) for ln in arbin_text(3)]
     err = read_error(write(tmp_path, "missing.csv", lines))
@@ -257,9 +247,6 @@ def test_repeated_maccor_preamble_and_header_block(tmp_path):
     assert any("header" in w for w in meta.warnings)
 
 
-@pytest.mark.xfail(strict=True, reason="after a dropped short row, _text._exact_line_mapper counts table rows, not "
-                   "file lines, so the repeated header on line 10 is reported as 'line 9' (every later line number "
-                   "in slow-path messages is off by the number of dropped rows)")
 def test_repeated_header_line_number_after_a_dropped_row(tmp_path):
     lines = arbin_text(8)
     lines.insert(4, "4,x,4")  # line 5, dropped
@@ -290,9 +277,6 @@ def test_absurd_current_is_flagged(tmp_path):
     assert w and "line 7" in w[0], meta.warnings
 
 
-@pytest.mark.xfail(strict=True, reason="an empty / NaN test-time cell is kept as NaN without any warning "
-                   "(_record.check_values checks only voltage and current; np.diff with NaN never triggers the "
-                   "time-order warnings)")
 def test_missing_test_time_is_flagged(tmp_path):
     lines = [ARBIN_HEADER] + [arbin_row(i, t) for i, t in enumerate([0.0, 1.0, "", 3.0, 4.0], 1)]
     df, meta = cyclerkit.read(write(tmp_path, "time_nan.csv", lines))
@@ -308,8 +292,6 @@ def test_unknown_state_keeps_sign_and_warns(tmp_path):
 
 
 # ---------------------------------------------------------------- every error names the file
-@pytest.mark.xfail(strict=True, reason="an unknown time zone raises ParseError(None, ...): the message starts with "
-                   "'<input>:' and does not name the file being read")
 def test_bad_time_zone_names_the_file(tmp_path):
     p = write(tmp_path, "zone.csv", arbin_text())
     err = read_error(p, tz="Mars/Olympus")
@@ -320,3 +302,15 @@ def test_unparseable_first_timestamp_names_column(tmp_path):
     lines = arbin_text(5, r1="1,not-a-date,1.0,1.0,1,1,1.5,3.6")
     err = read_error(write(tmp_path, "stamp.csv", lines))
     assert "Date Time" in str(err) and "not-a-date" in str(err)
+
+
+@pytest.mark.parametrize("kind", ["maccor", "arbin"])
+def test_wall_clock_that_does_not_advance(tmp_path, kind):
+    if kind == "maccor":
+        lines = [MACCOR_PRE, MACCOR_HEADER] + [maccor_row(i, float(i)).rsplit("\t", 1)[0] + "\t03/31/2016 16:00:00"
+                                               for i in range(1, 6)]
+    else:
+        lines = [ARBIN_HEADER] + [f"{i},09/20/2024 08:32:34.000,{i:.1f},{i:.1f},1,1,0.5,3.7" for i in range(1, 6)]
+    df, meta = cyclerkit.read(write(tmp_path, f"frozen_clock.{kind}", lines))
+    np.testing.assert_array_equal(df["test_time_second"], [1.0, 2.0, 3.0, 4.0, 5.0])
+    assert not any("milliseconds" in w for w in meta.warnings)

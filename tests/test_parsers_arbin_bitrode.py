@@ -249,3 +249,12 @@ def test_bitrode_detection_by_content(name, tmp_path):
     assert cyclerkit.parsers.detect(p) == "bitrode_csv"
     df, _ = cyclerkit.read(p)
     pd.testing.assert_frame_equal(df, read_cached(*NISSAN, name)[0])
+
+
+def test_arbin_minimal_column_export_is_detected(tmp_path):
+    p = tmp_path / "minimal.csv"
+    p.write_text("Data Point,Date Time,Test Time (s),Step Index,Current (A),Voltage (V)\n"
+                 "1,09/20/2024 08:32:34.558,1.0,1,0.5,3.7\n2,09/20/2024 08:32:35.558,2.0,1,-0.5,3.71\n")
+    df, meta = cyclerkit.read(p)
+    assert meta.format == "arbin_csv"
+    np.testing.assert_array_equal(df["current_ampere"], [0.5, -0.5])

@@ -29,7 +29,8 @@ def test_sample_bdf_against_raw():
     assert meta.column_map == {"test_time_second": "Test Time / s", "voltage_volt": "Voltage / V",
                                "current_ampere": "Current / A"}
     assert meta.start_time_utc is None
-    assert meta.warnings == []
+    # the file has no final newline: only the "may be cut off" notice for its last line (line 4) is expected
+    assert all("line 4" in w and "line terminator" in w for w in meta.warnings), meta.warnings
 
 
 def test_sample_bdf_detected_by_content(tmp_path):
@@ -76,11 +77,6 @@ def test_preferred_labels_other_separators(tmp_path, sep, dec):
     np.testing.assert_allclose(df["current_ampere"], -1.25)
 
 
-_DETECTED_AS_NEWARE = pytest.mark.xfail(
-    strict=True, reason="a BDF CSV with preferred labels incl. 'Step Type', 'Step Time / s', 'Power / W' (what "
-    "write_bdf_csv(labels='preferred') writes for a Bitrode file) is detected as neware_csv: bdf_csv's header score "
-    "is divided by all 35 BDF columns (10/35 = 0.29) and loses to neware_csv (7/16 = 0.44); see "
-    "test_preferred_labels_with_step_type_detected_as_bdf")
 NISSAN_25C = ("real_pulse_data", "nissan_leaf_ornl_hppc", "NissanLeaf-cell-Low-Current-HPPC-25C-2.csv")
 
 
@@ -88,7 +84,7 @@ NISSAN_25C = ("real_pulse_data", "nissan_leaf_ornl_hppc", "NissanLeaf-cell-Low-C
     (("real_exports", "maccor", "maccor_three.txt"), "machine"),
     (("real_exports", "maccor", "maccor_three.txt"), "preferred"),
     (NISSAN_25C, "machine"),
-    pytest.param(NISSAN_25C, "preferred", marks=_DETECTED_AS_NEWARE),
+    (NISSAN_25C, "preferred"),
     (("real_exports", "arbin", "sample_data_arbin.csv"), "machine"),
     (("real_exports", "arbin", "sample_data_arbin.csv"), "preferred"),
 ])
@@ -117,7 +113,6 @@ def test_bdf_missing_current_names_it(tmp_path):
     assert "current" in str(ei.value).lower()
 
 
-@_DETECTED_AS_NEWARE
 def test_preferred_labels_with_step_type_detected_as_bdf(tmp_path):
     """Minimal reproduction: exact BDF preferred labels must win over a vendor layout."""
     p = tmp_path / "r.bdf.csv"

@@ -388,9 +388,6 @@ def test_maccor_002_last_line():
         assert df["record_index"].iloc[-1] == 7446
 
 
-@pytest.mark.xfail(strict=True, reason="maccor_002.txt line 7461 holds all 28 header fields (only the empty field "
-                   "after the trailing tab that the other rows carry is missing), yet _text._read_body drops it as "
-                   "'last row is cut off (28 of 29 fields)': a complete record is lost")
 def test_maccor_002_complete_last_row_is_kept():
     df, _ = parsed("maccor_002.txt")
     assert len(df) == 7446

@@ -1,0 +1,325 @@
+"""Property tests: whatever bytes :func:`cyclerkit.read` is given, it either
+returns a valid canonical frame or raises a :class:`CyclerkitError` whose
+message names the file -- never another exception.  The CLI turns such input
+into a one-line ``cyclerkit: error: ...`` and a non-zero exit status.
+
+Inputs: random bytes, random text, random CSV-ish lines built from real
+header / value vocabulary, and mutations (truncation, byte flips, inserted
+garbage lines, duplicated / deleted lines) of small valid Arbin and Maccor
+files written here.  No shared data needed.
+"""
+from __future__ import annotations
+
+import contextlib
+import io
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, example, given, settings
+from hypothesis import strategies as st
+
+import cyclerkit
+from cyclerkit.errors import CyclerkitError
+from cyclerkit.parsers import formats
+from cyclerkit.schema import REQUIRED
+
+FAST = settings(max_examples=150, deadline=None, derandomize=True,
+                suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+SLOW = settings(max_examples=1500, deadline=None, suppress_health_check=[HealthCheck.too_slow,
+                                                                         HealthCheck.data_too_large])
+
+
+# ------------------------------------------------------------------ valid base files
+def arbin_base(n: int = 20) -> bytes:
+    lines = ["Data Point,Date Time,Test Time (s),Step Time (s),Cycle Index,Step Index,Current (A),Voltage (V)"]
+    for i in range(1, n + 1):
+        step = 1 if i <= 5 else 2 if i <= 12 else 3
+        cur = 0.0 if step == 1 else 1.5 if step == 2 else -2.0
+        lines.append(f"{i},\t09/20/2024 08:{i // 60:02d}:{i % 60:02d}.250,{i * 1.0:.4f},{i * 1.0:.4f},1,{step},"
+                     f"{cur},{3.6 + 0.005 * i:.4f}")
+    return ("\ufeff" + "\r\n".join(lines) + "\r\n").encode("utf-8")
+
+
+def maccor_base(n: int = 20) -> bytes:
+    lines = ["Today's Date 04/04/2016  Date of Test:\t03/31/2016\t Filename:\tC:\\Data\\c.001 Procedure: P.000\t"
+             "Comment/Barcode: C7",
+             "Rec#\tCyc#\tStep\tTest (Sec)\tStep (Sec)\tAmp-hr\tWatt-hr\tAmps\tVolts\tState\tES\tDPt Time"]
+    for i in range(1, n + 1):
+        state = "R" if i <= 5 else "C" if i <= 12 else "D"
+        amps = 0.0 if state == "R" else 0.75  # unsigned, as MIMS writes it
+        lines.append(f"{i}\t0\t{'RCD'.index(state) + 1}\t{i:.4f}\t{i:.4f}\t0.0\t0.0\t{amps}\t{3.7 + 0.004 * i:.4f}\t"
+                     f"{state}\t0\t03/31/2016 16:{i // 60:02d}:{i % 60:02d}")
+    return ("\r\n".join(lines) + "\r\n").encode("latin-1")
+
+
+BASES = {"arbin": arbin_base(), "maccor": maccor_base()}
+
+
+# ------------------------------------------------------------------ the property
+def check_read(path: Path):
+    """Read *path*; assert the outcome is a clean error or a valid frame.
+
+    Returns ``(frame, metadata)``, or None for an error."""
+    try:
+        df, meta = cyclerkit.read(path)
+    except CyclerkitError as exc:
+        assert path.name in str(exc), f"error does not name the file: {exc}"
+        return None
+    assert len(df) > 0
+    for c in REQUIRED:
+        assert c in df.columns, c
+        assert str(df[c].dtype) == "float64", (c, df[c].dtype)
+    assert meta.format in formats()
+    assert meta.source_path == str(path)
+    assert all(isinstance(w, str) for w in meta.warnings)
+    assert not df.columns.duplicated().any()
+    return df, meta
+
+
+@pytest.fixture(scope="module")
+def fuzz_path(tmp_path_factory) -> Path:
+    return tmp_path_factory.mktemp("fuzz") / "input.dat"
+
+
+def _write(path: Path, data: bytes) -> Path:
+    path.write_bytes(data)
+    return path
+
+
+# ------------------------------------------------------------------ strategies
+HEADER_TOKENS = [
+    "Data Point", "Date Time", "Test Time (s)", "Step Time (s)", "Cycle Index", "Step Index", "Current (A)",
+    "Voltage (V)", "Current (mA)", "Voltage (mV)", "Test_Time(s)", "Current(A)", "Voltage(V)", "Test_Time",
+    "DateTime", "Current", "Voltage", "Rec#", "Cyc#", "Step", "Test (Sec)", "Test (Min)", "TestTime", "Amps",
+    "mAmps", "Volts", "State", "Md", "ES", "DPt Time", "Amp-hr", "Exclude", "Time(s)", "Mode", "Data",
+    "Test Time / s", "Voltage / V", "Current / A", "Step Type", "test_time_second", "voltage_volt",
+    "current_ampere", "unix_time_second", "Temperature (C)", "Aux_Temperature_1 (C)", "", "Unnamed: 3",
+]
+VALUES = [
+    "0", "1", "-1", "3.7", "1e30", "-1e30", "NaN", "nan", "inf", "", " ", "abc", "C", "D", "R", "O", "FRA",
+    "CHRG", "DCHG", "REST", "No", "Yes", "S", "Q", "09/20/2024 08:32:34.558", "12/16/2019 14:03:25",
+    "5/11/2021 3:40:24 PM", "16:05:31", "  0d 00:00:05.05", "1d 02:18:47.4", "130:57:00", "3,5", "1.0.0",
+    '"x"', "-", "1e309", "1700000000", "99999999999999999999", "0x1F", "\u00b0C", "\u00e9",
+]
+PREAMBLES = [
+    "", "Today's Date 04/04/2016  Date of Test:\t03/31/2016\t Filename:\tx Procedure: P\tComment/Barcode: C",
+    "Today's Date ,28-Nov-23\nDate of Test:,23-Nov-23 3:56:08 PM", "Name:\tX\nChannel:\t3\nStarted\t5/11/2021 3:40:24 PM\n",
+    "EC-Lab ASCII FILE\nNb header lines : 3\n", "~Resultfile from Basytec",
+]
+
+
+@st.composite
+def csvish(draw) -> bytes:
+    """Header of real tokens + rows of plausible and implausible cells."""
+    delim = draw(st.sampled_from([",", "\t", ";"]))
+    header = draw(st.lists(st.sampled_from(HEADER_TOKENS), min_size=1, max_size=10))
+    rows = draw(st.lists(st.lists(st.sampled_from(VALUES), min_size=0, max_size=len(header) + 2), max_size=12))
+    pre = draw(st.sampled_from(PREAMBLES))
+    eol = draw(st.sampled_from(["\n", "\r\n"]))
+    lines = ([pre] if pre else []) + [delim.join(header)] + [delim.join(r) for r in rows]
+    text = eol.join(lines) + draw(st.sampled_from(["", eol]))
+    return text.encode(draw(st.sampled_from(["utf-8", "latin-1"])), errors="replace")
+
+
+@st.composite
+def mutated(draw) -> bytes:
+    """A valid Arbin or Maccor file after 1-4 random edits."""
+    data = bytearray(BASES[draw(st.sampled_from(sorted(BASES)))])
+    for _ in range(draw(st.integers(1, 4))):
+        op = draw(st.sampled_from(["truncate", "flip", "insert", "duplicate", "delete"]))
+        if not data:
+            break
+        if op == "truncate":
+            del data[draw(st.integers(0, len(data) - 1)):]
+        elif op == "flip":
+            for _ in range(draw(st.integers(1, 8))):
+                data[draw(st.integers(0, len(data) - 1))] = draw(st.integers(0, 255))
+        else:
+            lines = bytes(data).split(b"\n")
+            k = draw(st.integers(0, len(lines) - 1))
+            if op == "insert":
+                garbage = draw(st.one_of(st.binary(max_size=60),
+                                         st.text(alphabet=",\t;.-+eE0123456789 abcdCDR\"'", max_size=60).map(
+                                             lambda s: s.encode())))
+                lines.insert(k, garbage.replace(b"\n", b" "))
+            elif op == "duplicate":
+                lines.insert(draw(st.integers(0, len(lines))), lines[k])
+            else:
+                del lines[k]
+            data = bytearray(b"\n".join(lines))
+    return bytes(data)
+
+
+ANY_INPUT = st.one_of(st.binary(max_size=3000), st.text(max_size=2000).map(lambda s: s.encode("utf-8")),
+                      csvish(), mutated())
+
+
+# ------------------------------------------------------------------ tests
+def test_bases_are_valid(tmp_path):
+    """The files the mutations start from are read correctly (sign from State for Maccor)."""
+    df, meta = check_read(_write(tmp_path / "a.csv", BASES["arbin"]))
+    assert len(df) == 20 and df["current_ampere"].min() == -2.0 and meta.warnings == []
+    df, meta = check_read(_write(tmp_path / "m.txt", BASES["maccor"]))
+    assert len(df) == 20 and meta.warnings == []
+    np.testing.assert_array_equal(df["current_ampere"], [0.0] * 5 + [0.75] * 7 + [-0.75] * 8)
+
+
+@FAST
+@given(data=st.binary(max_size=4000))
+@example(data=b"\x00" * 100)
+@example(data=b"PK\x03\x04" + b"\x00" * 50)
+@example(data=b"PAR1" + b"\x00" * 50)
+@example(data=b"MATLAB 5.0 MAT-file" + b" " * 200)
+def test_random_bytes(fuzz_path, data):
+    check_read(_write(fuzz_path, data))
+
+
+@FAST
+@given(text=st.text(max_size=3000))
+def test_random_text(fuzz_path, text):
+    check_read(_write(fuzz_path, text.encode("utf-8")))
+
+
+@FAST
+@given(data=csvish())
+def test_random_csvish_lines(fuzz_path, data):
+    check_read(_write(fuzz_path, data))
+
+
+@FAST
+@given(data=mutated())
+def test_mutated_valid_files(fuzz_path, data):
+    check_read(_write(fuzz_path, data))
+
+
+@FAST
+@given(base=st.sampled_from(sorted(BASES)), cut=st.integers(0, 2000))
+def test_truncation_keeps_a_prefix_of_the_rows(fuzz_path, base, cut):
+    """A file cut anywhere yields (at most) the rows before the cut, unchanged.
+
+    The last kept row is exempt from the value check (a cut inside its last
+    number leaves a valid, shorter number) but must then carry a warning."""
+    full = BASES[base]
+    data = full[:min(cut, len(full))]
+    ref = cyclerkit.read(_write(fuzz_path.with_name("full.dat"), full))[0]
+    got = check_read(_write(fuzz_path, data))
+    if got is None:
+        return
+    df, meta = got
+    complete_rows = data.count(b"\n") - (2 if base == "maccor" else 1)
+    assert len(df) <= complete_rows + 1
+    n = len(df) - 1
+    cols = ["test_time_second", "voltage_volt", "current_ampere"]
+    np.testing.assert_array_equal(df[cols].to_numpy()[:n], ref[cols].to_numpy()[:n])
+    last = df[cols].to_numpy()[n]
+    if n >= 2 and not np.array_equal(last, ref[cols].to_numpy()[n], equal_nan=True):
+        # the last row was cut inside a number and its value changed: that must be flagged
+        # (with fewer rows before it the reader has nothing to compare the field length with)
+        assert any("cut off" in w and f"line {n + (3 if base == 'maccor' else 2)}" in w
+                   for w in meta.warnings), meta.warnings
+
+
+def _cut_points(full: bytes, exhaustive: bool) -> list[int]:
+    if exhaustive:
+        return list(range(len(full) + 1))
+    starts = [0] + [k + 1 for k, b in enumerate(full) if b == 0x0A]
+    cuts = set()
+    for a, b in zip(starts, starts[1:] + [len(full)]):
+        cuts.update({a, a + 1, (a + b) // 2, max(b - 2, a), max(b - 1, a)})
+    return sorted(c for c in cuts if 0 <= c <= len(full))
+
+
+def _every_truncation(tmp_path, exhaustive: bool) -> None:
+    p = tmp_path / "cut.dat"
+    for full in BASES.values():
+        for cut in _cut_points(full, exhaustive):
+            check_read(_write(p, full[:cut]))
+
+
+def test_every_truncation_is_clean(tmp_path):
+    """Cuts at, just after, inside and just before the end of every line of both base files."""
+    _every_truncation(tmp_path, exhaustive=False)
+
+
+@pytest.mark.slow
+def test_every_truncation_is_clean_exhaustive(tmp_path):
+    """Every byte-prefix of both base files (~20 s)."""
+    _every_truncation(tmp_path, exhaustive=True)
+
+
+@pytest.mark.slow
+@SLOW
+@given(data=ANY_INPUT)
+def test_any_input_slow(fuzz_path, data):
+    check_read(_write(fuzz_path, data))
+
+
+# ------------------------------------------------------------------ CLI
+def _has_info_command() -> bool:
+    import importlib.util
+    return importlib.util.find_spec("cyclerkit.commands.info") is not None
+
+
+needs_info = pytest.mark.skipif(not _has_info_command(), reason="cyclerkit info not built yet")
+
+
+def run_info(path: Path) -> tuple[int, str, str]:
+    from cyclerkit.cli import main
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        rc = main(["info", str(path)])
+    return rc, out.getvalue(), err.getvalue()
+
+
+def assert_clean_cli_error(rc: int, stderr: str, path: Path) -> None:
+    assert rc != 0
+    lines = stderr.strip().splitlines()
+    assert len(lines) == 1, stderr
+    assert lines[0].startswith("cyclerkit: error: ")
+    assert path.name in lines[0]
+    assert "Traceback" not in stderr
+
+
+BAD_FILES = {
+    "empty.csv": b"",
+    "garbage.bin": bytes(range(256)) * 8,
+    "unknown.csv": b"alpha,beta,gamma\n1,2,3\n",
+    "nonnum.csv": b"Test Time / s,Voltage / V,Current / A\n0,3.7,0.1\n1,abc,0.1\n2,3.6,0.1\n",
+    "zip.xlsx": b"PK\x03\x04" + b"\x00" * 64,
+    "header_only.csv": b"Data Point,Date Time,Test Time (s),Step Time (s),Cycle Index,Step Index,Current (A),Voltage (V)\n",
+}
+
+
+@needs_info
+@pytest.mark.parametrize("name,data", list(BAD_FILES.items()), ids=list(BAD_FILES))
+def test_cli_info_bad_input_is_one_line_error(tmp_path, capsys, name, data):
+    from cyclerkit.cli import main
+    p = _write(tmp_path / name, data)
+    rc = main(["info", str(p)])
+    captured = capsys.readouterr()
+    assert_clean_cli_error(rc, captured.err, p)
+
+
+@needs_info
+def test_cli_info_good_input_exits_zero(tmp_path, capsys):
+    from cyclerkit.cli import main
+    p = _write(tmp_path / "good.txt", BASES["maccor"])
+    rc = main(["info", str(p)])
+    captured = capsys.readouterr()
+    assert rc == 0
+    assert "maccor_txt" in captured.out
+    assert captured.err.strip() == "" or "Traceback" not in captured.err
+
+
+@needs_info
+@settings(max_examples=60, deadline=None, derandomize=True,
+          suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+@given(data=st.one_of(st.binary(max_size=2000), csvish(), mutated()))
+def test_cli_info_never_prints_a_traceback(fuzz_path, data):
+    p = _write(fuzz_path, data)
+    rc, out, err = run_info(p)
+    if rc != 0:
+        assert_clean_cli_error(rc, err, p)
+    else:
+        assert "Traceback" not in err
