@@ -64,7 +64,7 @@ BASYTEC_TXT = Layout(
     magic=(r"^~\s*Resultfile from Basytec", r"^~\s*Time\[\w+\]\t"),
     delimiters=("\t",), sign=BASYTEC_STATES, header_prefix="~",
     datetime_formats=("%d.%m.%Y %H:%M:%S", ISO_FORMAT), meta=_META, min_score=0.3, priority=2,
-    fixup=lambda cols, meta: start_time_origin(cols, meta),
+    fixup=lambda cols, meta: start_time_origin(cols, meta, "~Start of Test"),
 )
 
 LAYOUTS = (BASYTEC_TXT,)

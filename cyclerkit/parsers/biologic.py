@@ -190,7 +190,7 @@ def _fixup(cols: dict[str, SourceColumn], meta: RecordMetadata) -> None:
     """BioLogic quirks the declarative layout cannot say (see module docstring)."""
     _time_column(cols, meta)
     _tidy_meta(meta)
-    start_time_origin(cols, meta)
+    start_time_origin(cols, meta, "Acquisition started on")
     # test-scoped accumulators from the half-cycle counters
     for src, dst in (("_q_charge", "charging_capacity_ah"), ("_q_discharge", "discharging_capacity_ah"),
                      ("_e_charge", "charging_energy_wh"), ("_e_discharge", "discharging_energy_wh")):
@@ -280,7 +280,8 @@ def _tidy_meta(meta: RecordMetadata) -> None:
                   f"{meta.extra.get('header_line')}; the header found by its columns was used")
 
 
-def start_time_origin(cols: dict[str, SourceColumn], meta: RecordMetadata) -> None:
+def start_time_origin(cols: dict[str, SourceColumn], meta: RecordMetadata,
+                      label: str = "preamble start time") -> None:
     """Make the preamble start time the origin of ``unix_time_second``.
 
     The engine takes Unix time from a wall-clock column only; a preamble
@@ -288,7 +289,8 @@ def start_time_origin(cols: dict[str, SourceColumn], meta: RecordMetadata) -> No
     a one-value wall-clock column at the first row (start + first test time,
     in :data:`ISO_FORMAT`, which the layout must list), so the user's time
     zone applies as for any timestamp.  Nothing is done where the file has a
-    timestamp column or the preamble no start time.
+    timestamp column or the preamble no start time.  *label* names the
+    preamble field in the metadata.
     """
     local = meta.extra.get("start_time_local")
     if local is None or "_datetime" in cols or "test_time_second" not in cols:
@@ -304,7 +306,7 @@ def start_time_origin(cols: dict[str, SourceColumn], meta: RecordMetadata) -> No
     first = _dt.datetime.fromisoformat(local) + _dt.timedelta(seconds=float(t[0]) * scale)
     values = np.full(t.size, None, dtype=object)
     values[0] = first.strftime(ISO_FORMAT)
-    cols["_datetime"] = SourceColumn(values, "preamble start time", None, Column("_datetime", (), kind="datetime"))
+    cols["_datetime"] = SourceColumn(values, label, None, Column("_datetime", (), kind="datetime"))
 
 
 def _check_oxred(current: np.ndarray, oxred: np.ndarray, header: str, meta: RecordMetadata,

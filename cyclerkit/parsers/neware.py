@@ -48,7 +48,8 @@ from ._record import SourceColumn
 _MODES = r"(?:CC|CV|CCCV|CC-CV|CP|CPCV|CR|CCD|Pulse)?[ _-]?"
 
 NEWARE_STATES = StateSign(
-    charge=(rf"{_MODES}Chg", rf"{_MODES}Charge", r"恒流充电", r"恒压充电", r"恒流恒压充电", r"恒功率充电"),
+    charge=(rf"{_MODES}Chg", rf"{_MODES}Charge", r"恒流充电", r"恒压充电", r"恒流恒压充电",
+            r"恒功率充电"),
     discharge=(rf"{_MODES}D[ _-]?Chg", rf"{_MODES}Discharge", r"恒流放电", r"恒压放电", r"恒流恒压放电",
                r"恒功率放电"),
     rest=(r"Rest", r"Pause", r"搁置", r"静置"),
