@@ -46,7 +46,7 @@ _R_GAS = 8.314462618
 _KELVIN = 273.15
 
 __all__ = ["reference_cell", "truth_table", "LoggingConfig", "paper_pulse_rest_test", "hppc_test",
-           "gitt_test", "capacity_test", "CyclerRun"]
+           "gitt_test", "capacity_test", "at_temperatures", "CyclerRun"]
 
 
 # ---------------------------------------------------------------------------
@@ -431,6 +431,11 @@ class CyclerRun:
             raise ConfigError("no steps were run")
         cat = {k: np.concatenate([c[k] for c in self._chunks]) for k in self._chunks[0]}
         t, i = cat["t"], cat["i"]
+        sc = cat["step_count"]
+        # step time from the step's edge (the previous step's end record)
+        first = np.flatnonzero(np.concatenate(([True], sc[1:] != sc[:-1])))
+        edge = np.where(first > 0, t[np.maximum(first - 1, 0)], t[0])
+        step_time = t - np.repeat(edge, np.diff(np.append(first, t.size)))
         dt = np.diff(t)
         dq = i[:-1] * dt / 3600.0
         chg = np.concatenate([[0.0], np.cumsum(np.where(dq > 0, dq, 0.0))])
@@ -450,6 +455,7 @@ class CyclerRun:
             "step_id": cat["step_id"],
             "cycle_count": cat["cycle"],
             "step_type": pd.Categorical(cat["type"].astype(str)),
+            "step_time_second": step_time,
             "ambient_temperature_celsius": np.full(t.size, self.ambient_C),
             "surface_temperature_celsius": meas(cat["T"], log.temperature_noise_C,
                                                 log.temperature_resolution_C),
@@ -615,3 +621,23 @@ def capacity_test(cell: CellModel, temperature_C: float = 25.0, *, c_rate: float
         run.cccv_charge(charge_c_rate * q, step_id=6, cutoff_A=cv_cutoff_c * q)
         run.rest(rest_s, step_id=8)
     return run if return_run else run.frame()
+
+
+def at_temperatures(generator, cell: CellModel, temperatures_C: Sequence[float] = (0.0, 25.0, 45.0), *,
+                    seed: int | None = 0, **kwargs) -> dict[float, pd.DataFrame]:
+    """Run one procedure generator at several chamber temperatures.
+
+    Each temperature gets its own noise seed (``seed + index``) so the files
+    are independent but reproducible.
+
+    Examples
+    --------
+    >>> cell = reference_cell("lfp", capacity_Ah=50.0)          # doctest: +SKIP
+    >>> tests = at_temperatures(paper_pulse_rest_test, cell, (10, 25, 40))
+    """
+    out = {}
+    base = kwargs.pop("logging", None) or LoggingConfig()
+    for k, t in enumerate(temperatures_C):
+        log = replace(base, seed=None if seed is None else seed + k)
+        out[float(t)] = generator(cell, float(t), logging=log, **kwargs)
+    return out

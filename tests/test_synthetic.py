@@ -146,6 +146,9 @@ def test_sampling_fast_after_edges(paper_run):
     rest = starts[3]
     d = np.diff(t[rest:rest + 130])
     assert np.allclose(d[:90], 0.1, atol=1e-6) and np.allclose(d[100:125], 10.0, atol=1e-6)
+    # step time restarts at every edge: first record of a step at 0.1 s
+    np.testing.assert_allclose(df["step_time_second"].to_numpy()[starts], 0.1, atol=1e-6)
+    assert df["step_time_second"].iloc[0] == 0.0
     # capacities are cumulative counters from the true current
     assert np.all(np.diff(df["charging_capacity_ah"]) >= 0)
     assert np.all(np.diff(df["discharging_capacity_ah"]) >= 0)
@@ -195,9 +198,12 @@ def test_capacity_and_gitt(nmc):
 
 def test_three_temperature_paper_test_is_fast():
     lfp = sy.reference_cell("lfp", capacity_Ah=50.0)
-    t0 = time.perf_counter()
-    frames = [sy.paper_pulse_rest_test(lfp, t) for t in (10.0, 25.0, 40.0)]
-    elapsed = time.perf_counter() - t0
+    t0 = time.process_time()
+    tests = sy.at_temperatures(sy.paper_pulse_rest_test, lfp, (10.0, 25.0, 40.0))
+    elapsed = time.process_time() - t0
+    assert list(tests) == [10.0, 25.0, 40.0]
+    frames = list(tests.values())
+    assert (frames[1]["ambient_temperature_celsius"] == 25.0).all()
     assert elapsed < 5.0                       # ~0.3 s on an idle 2-core machine
     # colder -> higher resistance -> larger voltage jump at the first discharge edge
     jumps = []
