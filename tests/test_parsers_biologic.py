@@ -239,3 +239,15 @@ def test_three_electrode_cell_voltage(tmp_path):
     np.testing.assert_allclose(df["voltage_volt"], (3.9 + 0.01 * np.arange(5)) - (-0.1 - 0.001 * np.arange(5)))
     assert any("Ece" in c for c in meta.conversions)
     np.testing.assert_allclose(df["current_ampere"], 0.1)
+
+
+def test_semicolon_auto_export_without_preamble(tmp_path):
+    src = shared_file("real_exports", "biologic", "mb.issue_95.mpt")
+    lines = src.read_bytes().decode("latin-1").split("\n")
+    p = tmp_path / "auto.csv"
+    p.write_text("\n".join(lines[92:]).replace("\t", ";"), encoding="utf-8")
+    df, meta = read(p)
+    df_en, _ = read(src)
+    assert meta.format == "biologic_mpt_noheader"
+    np.testing.assert_array_equal(df["voltage_volt"], df_en["voltage_volt"])
+    np.testing.assert_array_equal(df["current_ampere"], df_en["current_ampere"])

@@ -6,8 +6,9 @@ One layout, ``biologic_mpt``, covers what the field produces:
   FILE``, ``Nb header lines : N`` (the column header is line N), a preamble
   with ``Acquisition started on : MM/DD/YYYY HH:MM:SS.fff``, the device, the
   software version, ``Run on channel``, ``Battery capacity``; tab-separated;
-* the same data exported without the preamble (no magic line): found by
-  header score alone;
+* the same data exported without the preamble (no magic line), tab- or
+  ``;``-separated (EC-Lab's auto-export ``.csv``): found by header score
+  alone;
 * German-locale exports with decimal commas everywhere (``3,4228721E+000``),
   latin-1 ``°C`` / ``µF`` or U+FFFD where the file passed through an editor;
 * ``Ewe/V`` (EC-Lab) or ``Ecell/V`` (BT-Lab / BCS), ``I/mA`` or ``<I>/mA``;
@@ -129,7 +130,7 @@ BIOLOGIC_MPT = _TrailingTabLayout(
         Column("_oxred", (r"ox/red",), kind="int"),
     ),
     magic=(r"\A\s*(?:EC|BT)-Lab ASCII FILE",),
-    delimiters=("\t",), datetime_formats=DATETIME_FORMATS, meta=_META, min_score=0.15, priority=2,
+    delimiters=("\t", ";"), datetime_formats=DATETIME_FORMATS, meta=_META, min_score=0.15, priority=2,
     fixup=lambda cols, meta: _fixup(cols, meta),
 )
 
