@@ -133,15 +133,23 @@ class MotorMap:
 
     def max_torque(self, speed_rad_s: np.ndarray) -> np.ndarray:
         """Motoring torque envelope at *speed_rad_s*, N m (0 above max speed)."""
-        w = np.asarray(speed_rad_s, float)
-        out = np.interp(np.abs(w), self._speed_rad_s, self.max_torque_Nm)
-        return np.where(np.abs(w) > self.max_speed_rad_s * (1 + 1e-9), 0.0, out)
+        w = np.abs(np.asarray(speed_rad_s, float))
+        out = np.interp(w, self._speed_rad_s, self.max_torque_Nm)
+        if self.rated_power_W:
+            # linear interpolation of P/w between nodes would exceed the rated power
+            with np.errstate(divide="ignore"):
+                out = np.minimum(out, np.where(w > 0, self.rated_power_W / np.maximum(w, 1e-300), np.inf))
+        return np.where(w > self.max_speed_rad_s * (1 + 1e-9), 0.0, out)
 
     def max_generating_torque(self, speed_rad_s: np.ndarray) -> np.ndarray:
         """Generating torque envelope magnitude at *speed_rad_s*, N m."""
-        w = np.asarray(speed_rad_s, float)
-        out = np.interp(np.abs(w), self._speed_rad_s, self.max_generating_torque_Nm)
-        return np.where(np.abs(w) > self.max_speed_rad_s * (1 + 1e-9), 0.0, out)
+        w = np.abs(np.asarray(speed_rad_s, float))
+        out = np.interp(w, self._speed_rad_s, self.max_generating_torque_Nm)
+        if self.rated_power_W:
+            frac = float(np.max(self.max_generating_torque_Nm) / max(np.max(self.max_torque_Nm), 1e-300))
+            with np.errstate(divide="ignore"):
+                out = np.minimum(out, np.where(w > 0, frac * self.rated_power_W / np.maximum(w, 1e-300), np.inf))
+        return np.where(w > self.max_speed_rad_s * (1 + 1e-9), 0.0, out)
 
     def efficiency(self, speed_rad_s: np.ndarray, torque_Nm: np.ndarray) -> np.ndarray:
         """Efficiency at the operating points (motoring map for T >= 0,
@@ -201,7 +209,8 @@ def loss_model_map(*, rated_power_W: float, base_speed_rpm: float, max_speed_rpm
     Parameters
     ----------
     rated_power_W
-        Maximum (constant-power region) mechanical power, W.
+        Maximum (constant-power region) mechanical power, W; the envelope is
+        min(peak torque, rated_power_W / w) exactly, not only at the nodes.
     base_speed_rpm
         End of the constant-torque region, rpm.
     max_speed_rpm
@@ -227,7 +236,11 @@ def loss_model_map(*, rated_power_W: float, base_speed_rpm: float, max_speed_rpm
     t_pk = t_b if peak_torque_Nm is None else float(peak_torque_Nm)
     if not t_pk > 0:
         raise ConfigError(f"[motor] peak_torque_Nm: must be positive, got {peak_torque_Nm!r}")
+    # the corner of the envelope (end of constant torque) is a grid node
+    corner_rpm = rated_power_W / t_pk / RPM
     speed = np.linspace(0.0, max_speed_rpm, n_speed)
+    if 0 < corner_rpm < max_speed_rpm and np.min(np.abs(speed - corner_rpm)) > 1e-6 * max_speed_rpm:
+        speed = np.union1d(speed, [corner_rpm])
     torque = np.linspace(0.0, t_pk, n_torque)
     w = (speed * RPM / w_b)[:, None]
     tau = (torque / t_b)[None, :]

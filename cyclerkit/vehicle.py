@@ -364,6 +364,7 @@ class Drivetrain:
     friction_brake_force_N: np.ndarray
     force_shortfall_N: np.ndarray
     limit_torque: np.ndarray
+    limit_power: np.ndarray
     limit_speed: np.ndarray
     limit_controller: np.ndarray
     regen_limited: np.ndarray
@@ -402,7 +403,11 @@ def drivetrain(load: RoadLoad, body: VehicleBody, motor: MotorMap) -> Drivetrain
     t_max = motor.max_torque(w_m)
     t_gen = motor.max_generating_torque(w_m)
     tq = np.where(t_dem > 0, np.minimum(t_dem, t_max), np.maximum(t_dem, -t_gen))
-    lim_torque = motoring & (t_dem > t_max * (1 + 1e-12)) & ~over_speed
+    lim_env = motoring & (t_dem > t_max * (1 + 1e-12)) & ~over_speed
+    # above the base speed the envelope is the motor's power limit, below it the torque limit
+    power_region = t_max < float(np.max(motor.max_torque_Nm)) * (1 - 1e-9)
+    lim_torque = lim_env & ~power_region
+    lim_power = lim_env & power_region
     lim_speed = over_speed & motoring
     regen_lim = regen_ok & (t_dem < -t_gen * (1 + 1e-12))
     p_lim = motor.electrical_power_limit_W
@@ -422,7 +427,7 @@ def drivetrain(load: RoadLoad, body: VehicleBody, motor: MotorMap) -> Drivetrain
     friction = np.where(braking, np.maximum(f_motor - ft, 0.0), 0.0)
     shortfall = np.where(motoring, np.maximum(ft - f_motor, 0.0), 0.0)
     return Drivetrain(t_wheel, w_wheel, w_m, t_dem, tq, w_m * tq, pe, eta, friction, shortfall,
-                      lim_torque, lim_speed, lim_ctrl, regen_lim)
+                      lim_torque, lim_power, lim_speed, lim_ctrl, regen_lim)
 
 
 def battery_power_demand(motor_electrical_power_W: np.ndarray, dcdc_efficiency: float,
@@ -501,7 +506,8 @@ PROFILE_COLUMNS: dict[str, str] = {
     "cell_voltage_V": "cell terminal voltage, V",
     "soc": "state of charge, fraction, at the interval end",
     "temperature_C": "cell temperature, degC, at the interval end",
-    "limit_torque": "motor torque envelope clipped the demand",
+    "limit_torque": "motor peak torque (constant-torque region) clipped the demand",
+    "limit_power": "motor power (constant-power region of the envelope) clipped the demand",
     "limit_speed": "motor above its maximum speed",
     "limit_controller": "controller current limit clipped the motor power",
     "limit_battery_current": "pack current limit clipped the current",
@@ -633,7 +639,7 @@ def simulate_drive(cycle: DriveCycle, vehicle: VehicleConfig, cell: Any, *,
         "pack_current_A": bat["pack_current_A"], "cell_current_A": bat["cell_current_A"],
         "pack_voltage_V": bat["pack_voltage_V"], "cell_voltage_V": bat["cell_voltage_V"],
         "soc": bat["soc"], "temperature_C": bat["temperature_C"],
-        "limit_torque": dt.limit_torque, "limit_speed": dt.limit_speed,
+        "limit_torque": dt.limit_torque, "limit_power": dt.limit_power, "limit_speed": dt.limit_speed,
         "limit_controller": dt.limit_controller,
         "limit_battery_current": bat["limit_battery_current"],
         "limit_battery_voltage": bat["limit_battery_voltage"],
@@ -685,7 +691,7 @@ def limit_summary(profile: pd.DataFrame) -> dict[str, Any]:
     short = profile["force_shortfall_N"].to_numpy()
     v = profile["speed_m_s"].to_numpy()
     unmet = np.abs(profile["unmet_power_W"].to_numpy())
-    for flag, mag, unit in (("limit_torque", short, "N"), ("limit_speed", short, "N"),
+    for flag, mag, unit in (("limit_torque", short, "N"), ("limit_power", short, "N"), ("limit_speed", short, "N"),
                             ("limit_controller", short, "N"),
                             ("limit_battery_current", unmet, "W"), ("limit_battery_voltage", unmet, "W"),
                             ("limit_battery_power", unmet, "W"), ("limit_battery_empty", unmet, "W"),
@@ -702,7 +708,7 @@ def limit_summary(profile: pd.DataFrame) -> dict[str, Any]:
                 entry["unmet_energy_Wh"] = float(np.sum(mag[f] * d[f]) / 3600.0)
             entry["first_time_s"] = float(profile["time_s"].to_numpy()[f][0])
         out[flag.removeprefix("limit_")] = entry
-    flags = [c for c in ("limit_torque", "limit_speed", "limit_controller", "limit_battery_current",
+    flags = [c for c in ("limit_torque", "limit_power", "limit_speed", "limit_controller", "limit_battery_current",
                          "limit_battery_voltage", "limit_battery_power", "limit_battery_empty") if c in profile]
     cannot = profile[flags].to_numpy(bool).any(axis=1) & ((short > 0) | (unmet > 1e-6))
     out["cannot_follow_s"] = float(d[cannot].sum())

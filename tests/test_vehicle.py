@@ -175,6 +175,20 @@ def test_torque_and_controller_limits_reported(cell):
                                p["tractive_force_N"].to_numpy()[tl] - f_del, rtol=1e-9)
 
 
+def test_power_limit_above_base_speed(cell):
+    motor = loss_model_map(rated_power_W=15e3, base_speed_rpm=2000, max_speed_rpm=12000, peak_torque_Nm=150.0)
+    res = simulate_drive(load_cycle("us06"), make_vehicle(motor=motor), cell)
+    p = res.profile
+    pw = p["limit_power"].to_numpy()
+    assert res.limits["power"]["seconds"] > 0
+    w = p["motor_speed_rpm"].to_numpy()[pw] * RPM
+    # clipped to the constant-power envelope: shaft power = rated power
+    np.testing.assert_allclose(p["motor_mech_power_W"].to_numpy()[pw], 15e3, rtol=1e-9)
+    assert (w > 15e3 / 150.0).all()                     # corner of the envelope, rad/s
+    tq = p["limit_torque"].to_numpy()
+    np.testing.assert_allclose(p["motor_torque_Nm"].to_numpy()[tq], 150.0, rtol=1e-12)
+
+
 def test_battery_current_limit(cell):
     pack = PackConfig(n_series=100, n_parallel=1, soc0=0.8, current_limit_A=60.0)
     res = simulate_drive(load_cycle("us06"), make_vehicle(pack=pack), cell)

@@ -40,7 +40,7 @@ def plot_overview(profile: pd.DataFrame, path: str | Path, *, title: str = "") -
     fig, ax = plt.subplots(4, 1, figsize=(10, 10), sharex=True)
     t = profile["time_s"].to_numpy(float)
     ax[0].plot(t, profile["speed_start_m_s"] * 3.6, lw=0.8, label="cycle speed")
-    flags = [c for c in ("limit_torque", "limit_speed", "limit_controller", "limit_battery_current",
+    flags = [c for c in ("limit_torque", "limit_power", "limit_speed", "limit_controller", "limit_battery_current",
                          "limit_battery_voltage", "limit_battery_power", "limit_battery_empty") if c in profile]
     bad = profile[flags].to_numpy(bool).any(axis=1) if flags else np.zeros(len(profile), bool)
     if bad.any():
