@@ -986,6 +986,7 @@ def simulate(model: CellModel, time_s, current_A, *, soc0: float, temperature0_C
     # SOC interpolation is fixed for the whole call: memoise it across passes
     # (only when the memory stays moderate)
     cache: dict | None = {} if n * (2 * nrc + 4) <= 4_000_000 * 6 else None
+    prev = None
     while True:
         iterations += 1
         tidx = model._temp_index(temp)
@@ -1019,8 +1020,26 @@ def simulate(model: CellModel, time_s, current_A, *, soc0: float, temperature0_C
         else:
             new = _ltv_response(inc_t, ta[:-1] + rt * heat[:-1], T0)
         change = float(np.max(np.abs(new - temp)))
+        done = not model._t_dependent or change < thermal_tol_K or iterations >= max_thermal_iterations
+        if not done and prev is not None:
+            # Anderson(1) mixing of the last two passes: the Newton step uses
+            # an approximate (quasi-static) Jacobian, so the remaining error
+            # contracts linearly; the secant correction removes most of it
+            r_new = new - temp
+            dr = r_new - prev[1]
+            den = float(np.dot(dr, dr))
+            if den > 0.0:
+                gamma = float(np.dot(r_new, dr)) / den
+                if np.isfinite(gamma) and abs(gamma) < 2.0:
+                    mixed = new - gamma * (new - prev[0])
+                    prev = (new, r_new)
+                    temp = mixed
+                    continue
+            prev = (new, r_new)
+        elif not done:
+            prev = (new, new - temp)
         temp = new
-        if not model._t_dependent or change < thermal_tol_K or iterations >= max_thermal_iterations:
+        if done:
             break
     ocv3 = model._ocv_cols(i_s, w_s, temp, cache=cache)
     del cache
