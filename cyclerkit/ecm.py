@@ -170,7 +170,9 @@ class CellModel:
         Charge throughput (fraction of capacity) over which the hysteresis
         state switches branch (e-folding); 0 = instant switch.
 
-    NaN table entries are filled along SOC at construction.
+    NaN table entries are filled along SOC at construction, and the lookup
+    tables are precomputed then: treat an instance as immutable and derive
+    variants with :func:`dataclasses.replace` (which re-validates).
     """
 
     capacity_Ah: float
@@ -281,9 +283,9 @@ class CellModel:
         ocv_c = self.ocv_charge_V if self.ocv_charge_V is not None else self.ocv_V
         ocv_d = self.ocv_discharge_V if self.ocv_discharge_V is not None else self.ocv_V
         n = self.n_rc
-        # columns: tau1..n (linear in T), ln r0, ln r1..n (linear in 1/T)
-        # column-major (k, nT*nSOC) tables: 1-D takes per column are much
-        # faster than row gathers on strided views
+        # column-major (k, nT*nSOC) tables (tau1..n; r0, r1..n; OCV mean,
+        # charge, discharge): 1-D takes per column are much faster than row
+        # gathers on strided views
         self._tau_tab = np.ascontiguousarray(np.stack([pad(t).ravel() for t in self.tau_s])
                                              if n else np.empty((0, self._ntp * self._nsp)))
         self._r_tab = np.ascontiguousarray(np.stack([pad(self.r0_ohm).ravel()]
