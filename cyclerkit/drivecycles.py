@@ -21,6 +21,11 @@ User CSV layout (comma separated, ``#`` starts a comment line)::
 * optional grade: ``grade`` (rise/run, e.g. 0.02), ``grade_percent`` or
   ``grade_rad``.
 
+Headers are compared case-insensitively after turning every run of
+non-alphanumerics into ``_``, so ``Time(s)`` / ``Speed(mph)`` (BEEP, tab
+separated), ``"Test Time, secs","Target Speed, mph"`` (EPA) and FASTSim's
+``cycSecs,cycMps,cycGrade`` files are read as they are.
+
 Validation errors (:class:`cyclerkit.errors.ParseError`) name the file, the
 line and the column.
 
@@ -33,6 +38,7 @@ from __future__ import annotations
 
 import csv
 import math
+import re
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -50,7 +56,23 @@ _SPEED_UNITS: dict[str, float] = {
     "speed_mph": MPH,
     "speed_m_per_s": 1.0, "speed_m_s": 1.0, "speed_mps": 1.0,
 }
-_GRADE_COLUMNS = ("grade", "grade_percent", "grade_rad")
+# FASTSim's cycle files (cycSecs, cycMps, cycGrade) and exports that spell the
+# unit out ("Target Speed, mph", "Speed(mph)") are read too
+for _prefix in ("target_", "vehicle_"):
+    for _k, _f in list(_SPEED_UNITS.items()):
+        _SPEED_UNITS[_prefix + _k] = _f
+_SPEED_UNITS["cycmps"] = 1.0
+_GRADE_COLUMNS = ("grade", "grade_percent", "grade_rad", "cycgrade")
+
+
+def _normalise_header(h: str) -> str:
+    """'Target Speed, mph' -> 'target_speed_mph', 'Time(s)' -> 'time_s'."""
+    return re.sub(r"[^a-z0-9]+", "_", h.strip().lower()).strip("_")
+
+
+def _is_time(c: str) -> bool:
+    return c in ("time_s", "time", "t_s", "cycsecs") or bool(
+        re.fullmatch(r"(test_|elapsed_)?time_(s|sec|secs|seconds)", c))
 
 #: Built-in cycle name -> file stem in ``cyclerkit/data/drive_cycles``.
 BUILTIN: dict[str, str] = {
@@ -201,22 +223,23 @@ def read_cycle_csv(path: str | Path, *, name: str | None = None,
         raw = path.read_text(encoding="utf-8-sig")
     except (OSError, UnicodeDecodeError) as exc:
         raise ParseError(path, f"cannot read cycle file: {exc}") from exc
-    rows: list[tuple[int, list[str]]] = []
-    for lineno, line in enumerate(raw.splitlines(), start=1):
-        s = line.strip()
-        if not s or s.startswith("#"):
-            continue
-        rows.append((lineno, next(csv.reader([s]))))
-    if not rows:
+    lines = [(k, ln.strip()) for k, ln in enumerate(raw.splitlines(), start=1)
+             if ln.strip() and not ln.strip().startswith("#")]
+    if not lines:
         raise ParseError(path, "empty cycle file; expected a header such as 'time_s,speed_kmh'")
+    # tab-separated exports (BEEP, EPA) as well as comma- or semicolon-separated CSV
+    head = lines[0][1]
+    delim = "\t" if "\t" in head else ";" if head.count(";") > head.count(",") else ","
+    rows: list[tuple[int, list[str]]] = [(k, next(csv.reader([ln], delimiter=delim))) for k, ln in lines]
     header_line, header = rows[0]
-    cols = [h.strip().lower() for h in header]
-    tcol = next((i for i, c in enumerate(cols) if c in ("time_s", "time", "t_s")), None)
+    cols = [_normalise_header(h) for h in header]
+    orig = [h.strip() for h in header]  # error messages name the column as written
+    tcol = next((i for i, c in enumerate(cols) if _is_time(c)), None)
     if tcol is None:
         raise ParseError(path, "no time column; expected 'time_s'", line=header_line)
     scol = next((i for i, c in enumerate(cols) if c in _SPEED_UNITS), None)
     if scol is None:
-        plain = [c for c in cols if c.startswith("speed") or c in ("v", "velocity")]
+        plain = [c for c in cols if "speed" in c or c in ("v", "velocity")]
         hint = f" (found {plain[0]!r}: the unit must be in the header)" if plain else ""
         raise ParseError(path, "no speed column with a unit; expected one of "
                          + ", ".join(_SPEED_UNITS) + hint, line=header_line)
@@ -233,23 +256,23 @@ def read_cycle_csv(path: str | Path, *, name: str | None = None,
     for k, (lineno, fields) in enumerate(data):
         for idx, arr in ((tcol, t), (scol, v)) + (((gcol, g),) if gcol is not None else ()):
             if idx >= len(fields):
-                raise ParseError(path, "missing value", line=lineno, column=cols[idx])
+                raise ParseError(path, "missing value", line=lineno, column=orig[idx])
             try:
                 val = float(fields[idx])
             except ValueError:
                 raise ParseError(path, f"not a number: {fields[idx]!r}", line=lineno,
-                                 column=cols[idx]) from None
+                                 column=orig[idx]) from None
             if not math.isfinite(val):
                 raise ParseError(path, f"value is {fields[idx].strip()} (NaN/inf not allowed)",
-                                 line=lineno, column=cols[idx])
+                                 line=lineno, column=orig[idx])
             arr[k] = val
         if v[k] < 0:
-            raise ParseError(path, f"negative speed {v[k]:g}", line=lineno, column=cols[scol])
+            raise ParseError(path, f"negative speed {v[k]:g}", line=lineno, column=orig[scol])
     dts = np.diff(t)
     dt0 = dts[0]
     if not dt0 > 0:
         raise ParseError(path, f"time does not increase ({t[0]:g} -> {t[1]:g})",
-                         line=data[1][0], column=cols[tcol])
+                         line=data[1][0], column=orig[tcol])
     bad = np.flatnonzero(np.abs(dts - dt0) > rel_tol * dt0)
     if bad.size:
         k = int(bad[0]) + 1
@@ -257,7 +280,7 @@ def read_cycle_csv(path: str | Path, *, name: str | None = None,
                 "gap in time" if dts[k - 1] > dt0 else "non-uniform time step")
         raise ParseError(path, f"{kind}: step {dts[k - 1]:g} s from {t[k - 1]:g} s, expected "
                          f"a uniform {dt0:g} s (resample the cycle first)",
-                         line=data[k][0], column=cols[tcol])
+                         line=data[k][0], column=orig[tcol])
     if gcol is not None:
         gname = cols[gcol]
         if gname == "grade_percent":
@@ -267,7 +290,7 @@ def read_cycle_csv(path: str | Path, *, name: str | None = None,
         if np.any(np.abs(g) > 1.0):
             k = int(np.flatnonzero(np.abs(g) > 1.0)[0])
             raise ParseError(path, "grade above 100 % (expected rise/run, e.g. 0.02)",
-                             line=data[k][0], column=gname)
+                             line=data[k][0], column=orig[gcol])
     return DriveCycle(name or path.stem, t - t[0], v * factor, g, str(path))
 
 

@@ -101,3 +101,28 @@ def test_bad_cycle_names_line_and_field(tmp_path, body, line, column, words):
 def test_unknown_name():
     with pytest.raises(ParseError, match="built-in"):
         load_cycle("nosuchcycle")
+
+
+@pytest.mark.parametrize("parts, builtin", [
+    (("drive_cycles", "raw", "fastsim", "udds.csv"), "udds"),
+    (("drive_cycles", "raw", "fastsim", "us06.csv"), "us06"),
+    (("drive_cycles", "raw", "EV_sim_epa", "ftp.csv"), "ftp75"),
+    (("drive_cycles", "raw", "beep", "LA4_velocity_waveform.txt"), "udds"),
+])
+def test_reads_other_tools_cycle_files(parts, builtin):
+    """FASTSim (m/s), EPA CSV ("Target Speed, mph") and BEEP (tab, CRLF,
+    "Speed(mph)") files of the same cycle agree with the bundled trace."""
+    from conftest import shared_file
+
+    c = read_cycle_csv(shared_file(*parts))
+    ref = load_cycle(builtin)
+    assert c.time_s.size == ref.time_s.size
+    # FASTSim's mph -> m/s factor is slightly off (<= 0.0015 km/h, reference notes section 9)
+    np.testing.assert_allclose(c.speed_m_s, ref.speed_m_s, atol=0.002 * KMH)
+
+
+def test_error_names_column_as_written(tmp_path):
+    p = _write(tmp_path, '"Test Time, secs","Target Speed, mph"\n0,0\n1,-2\n')
+    with pytest.raises(ParseError) as ei:
+        read_cycle_csv(p)
+    assert ei.value.column == "Target Speed, mph" and ei.value.line == 3
