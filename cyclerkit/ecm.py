@@ -772,19 +772,24 @@ def _ltv_response(inc: np.ndarray, drive: np.ndarray, x0: float) -> np.ndarray:
     x[0] = x0
     if n == 1:
         return x
-    inc = np.minimum(inc, _MAX_INC)
-    g = -np.expm1(-inc) * drive
     L = np.empty(n)
     L[0] = 0.0
     np.cumsum(inc, out=L[1:])
     if L[-1] <= _BLOCK:
+        # one block: x[n] = (x0 - sum_{m<n} expm1(-inc[m]) drive[m] e^{L[m+1]}) / e^{L[n]}
         E = np.exp(L)
-        S = np.empty(n)
-        S[0] = 0.0
-        np.cumsum(g * E[1:], out=S[1:])
-        S += x0
-        np.divide(S, E, out=x)
+        t = np.negative(inc)
+        np.expm1(t, out=t)
+        t *= drive
+        t *= E[1:]
+        np.cumsum(t, out=x[1:])
+        np.subtract(x0, x, out=x)
+        x[0] = x0
+        x /= E
         return x
+    inc = np.minimum(inc, _MAX_INC)
+    g = -np.expm1(-inc) * drive
+    np.cumsum(inc, out=L[1:])
     bid = np.floor(L * (1.0 / _BLOCK)).astype(np.int64)
     starts = np.flatnonzero(np.concatenate(([True], bid[1:] != bid[:-1])))
     ends = np.concatenate((starts[1:] - 1, [n - 1]))
