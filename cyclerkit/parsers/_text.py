@@ -248,6 +248,13 @@ def read_delimited(path: str | Path, layout: Layout, *, tz: str = "UTC", head: H
     nfields = first_nonempty.rstrip(b"\r").count(header.delimiter.encode()) + 1 if first_nonempty else len(names)
     if nfields > len(names):
         names = names + [f"_extra{k}" for k in range(nfields - len(names))]
+    elif 0 < nfields < len(names):
+        # rows stop before the header's trailing (empty) columns
+        lost = [t for t, (i, _, _) in mapping.items() if i >= nfields]
+        mapping = {t: v for t, v in mapping.items() if v[0] < nfields}
+        names = names[:nfields]
+        meta.conversions.append(f"data rows have {nfields} of {len(header.headers)} header fields: the trailing "
+                                "header columns are empty" + (f" (lost: {lost})" if lost else ""))
 
     table, dropped = _read_body(source, sample, names, mapping, layout, header.delimiter, path, first_line,
                                 head.encoding, line_numbers, header.headers)
@@ -272,6 +279,11 @@ def read_delimited(path: str | Path, layout: Layout, *, tz: str = "UTC", head: H
         line_numbers = None
     df = build_record(cols, layout, meta, tz=tz, first_line=first_line, line_numbers=line_numbers,
                       date_hint=date_hint)
+    if meta.start_time_utc is None and "start_time_local" in meta.extra:
+        from ._record import to_unix
+        local = pd.DatetimeIndex([pd.Timestamp(meta.extra["start_time_local"])])
+        meta.start_time_utc = _dt.datetime.fromtimestamp(float(to_unix(local, tz)[0]), tz=_dt.timezone.utc)
+        meta.timezone = tz
     if dropped and any("truncated" in d for d in dropped):
         meta.extra["truncated"] = True
     return df, meta

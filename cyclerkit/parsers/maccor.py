@@ -91,7 +91,36 @@ MACCOR_CSV = Layout(
     priority=3,
 )
 
-LAYOUTS = (MACCOR_TXT, MACCOR_CSV)
+def _eis_fixup(cols, meta) -> None:
+    """EIS at open circuit has no DC current column: it is zero by the test's
+    definition (``Frequency Sweep: Open Circuit Voltage``)."""
+    import numpy as np
+
+    from ._record import SourceColumn
+    n = len(cols["test_time_second"].values)
+    if "current_ampere" not in cols:
+        cols["current_ampere"] = SourceColumn(np.zeros(n), "(none)", "A", MACCOR_EIS.column("current_ampere"))
+        meta.conversions.append("no DC current in an open-circuit EIS sweep: current_ampere = 0")
+    meta.source_current_sign = "none (open-circuit impedance sweep)"
+
+
+MACCOR_EIS = Layout(
+    name="maccor_eis", vendor="Maccor MIMS (AC impedance)",
+    description="Maccor EIS export (.EDA####.###: 'MACCOR, INC. AC Impedance Test', Freq(Hz), Z'(a), Z''(b))",
+    columns=(
+        Column("frequency_hertz", (with_unit("Freq"),), kind="float", required=True),
+        Column("real_impedance_ohm", (r"Z'(?:\(a\))?",), "resistance", unit="ohm", required=True),
+        Column("imaginary_impedance_ohm", (r"Z''(?:\(b\))?",), "resistance", unit="ohm", required=True),
+        Column("test_time_second", (with_unit("time"),), "time", unit="s", required=True),
+        Column("voltage_volt", (with_unit("V-DC"),), "voltage", unit="V", required=True),
+        Column("current_ampere", (with_unit("I-DC"),), "current", unit="A"),
+    ),
+    magic=(r"AC Impedance Test",), delimiters=("\t",), meta={"start_time": (r"Start Date:\s*(?P<v>.+?)\s*$",)},
+    datetime_formats=("%A, %B %d, %Y Start Time: %H:%M",),
+    min_score=0.5, priority=3, fixup=_eis_fixup,
+)
+
+LAYOUTS = (MACCOR_TXT, MACCOR_CSV, MACCOR_EIS)
 
 
 def read_maccor_txt(path, *, tz: str = "UTC"):
