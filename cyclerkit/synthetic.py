@@ -398,13 +398,10 @@ class CyclerRun:
                 res = _slice_result(res, sl)
                 rel = rel[sl]
                 reason = "current"
-            if first:
-                self._append(rel, res.time_s, res.current_A, res.voltage_V, res.soc, res.temperature_C,
-                             step_id, step_type)
-            else:
-                # continuation chunk: same step, sample 0 duplicates the last record
-                self._append(rel, res.time_s, res.current_A, res.voltage_V, res.soc, res.temperature_C,
-                             step_id, step_type)
+            # sample 0 is the edge (first chunk) or duplicates the previous
+            # chunk's last record (continuation): _append drops it either way
+            self._append(rel, res.time_s, res.current_A, res.voltage_V, res.soc, res.temperature_C,
+                         step_id, step_type)
             self.state = res.final_state()
             self.t = float(res.time_s[-1])
             elapsed += float(rel[-1])
