@@ -314,3 +314,75 @@ def test_wall_clock_that_does_not_advance(tmp_path, kind):
     df, meta = cyclerkit.read(write(tmp_path, f"frozen_clock.{kind}", lines))
     np.testing.assert_array_equal(df["test_time_second"], [1.0, 2.0, 3.0, 4.0, 5.0])
     assert not any("milliseconds" in w for w in meta.warnings)
+
+
+# ---------------------------------------------------------------- nothing is written half
+def _convert(args: list[str]) -> int:
+    from cyclerkit.cli import main
+    return main(["convert", *args])
+
+
+def _leftovers(folder) -> list[str]:
+    return sorted(p.name for p in folder.iterdir() if p.name.startswith("."))
+
+
+@pytest.mark.parametrize("ext", [".parquet", ".bdf.csv"])
+def test_convert_bad_input_leaves_existing_output_untouched(tmp_path, capsys, ext):
+    bad = write(tmp_path, "bad.csv", arbin_text(10, r5=arbin_row(5, 5.0, v="abc")))
+    out_dir = tmp_path / "out"
+    out_dir.mkdir()
+    out = out_dir / f"result{ext}"
+    out.write_bytes(b"previous result")
+    rc = _convert([str(bad), "-o", str(out)])
+    err = capsys.readouterr().err
+    assert rc != 0
+    assert err.startswith("cyclerkit: error: ") and "bad.csv" in err and "line 6" in err
+    assert out.read_bytes() == b"previous result"
+    assert _leftovers(out_dir) == []
+
+
+@pytest.mark.parametrize("ext", [".parquet", ".bdf.csv"])
+def test_convert_good_input_round_trips(tmp_path, capsys, ext):
+    src = write(tmp_path, "good.txt", maccor_lines(8))
+    out = tmp_path / "out" / f"good{ext}"
+    assert _convert([str(src), "-o", str(out)]) == 0
+    df, _ = cyclerkit.read(out)
+    ref, _ = cyclerkit.read(src)
+    np.testing.assert_allclose(df["current_ampere"], ref["current_ampere"])
+    np.testing.assert_allclose(df["test_time_second"], ref["test_time_second"])
+    assert _leftovers(out.parent) == []
+
+
+def test_convert_interrupted_write_leaves_no_half_file(tmp_path, capsys, monkeypatch):
+    """The writer fails after writing part of the file: the target never appears."""
+    import pyarrow.parquet as pq
+
+    def half_write(table, where, *a, **k):
+        with open(where, "wb") as fh:
+            fh.write(b"PAR1 half a file")
+        raise OSError("disk full (simulated)")
+
+    monkeypatch.setattr(pq, "write_table", half_write)
+    src = write(tmp_path, "good.txt", maccor_lines(8))
+    out = tmp_path / "out" / "good.parquet"
+    rc = _convert([str(src), "-o", str(out)])
+    err = capsys.readouterr().err
+    assert rc != 0 and "disk full" in err and "Traceback" not in err
+    assert not out.exists()
+    assert _leftovers(out.parent) == []
+
+
+def test_convert_folder_reports_each_bad_file_and_converts_the_rest(tmp_path, capsys):
+    inp = tmp_path / "in"
+    inp.mkdir()
+    write(inp, "a_good.txt", maccor_lines(8))
+    write(inp, "b_empty.csv", b"")
+    write(inp, "c_garbage.bin", bytes(range(256)))
+    out = tmp_path / "out"
+    rc = _convert([str(inp), "-o", str(out)])
+    cap = capsys.readouterr()
+    assert rc != 0
+    err_lines = [ln for ln in cap.err.splitlines() if ln.strip()]
+    assert len(err_lines) == 2 and all(ln.startswith("cyclerkit: error: ") for ln in err_lines)
+    assert "b_empty.csv" in cap.err and "c_garbage.bin" in cap.err
+    assert sorted(p.name for p in out.iterdir()) == ["a_good.txt.parquet"]

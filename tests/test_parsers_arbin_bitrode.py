@@ -258,3 +258,35 @@ def test_arbin_minimal_column_export_is_detected(tmp_path):
     df, meta = cyclerkit.read(p)
     assert meta.format == "arbin_csv"
     np.testing.assert_array_equal(df["current_ampere"], [0.5, -0.5])
+
+
+def _arbin_with_stamps(path: Path, stamps: list[str], times: list[float]) -> Path:
+    lines = ["Data Point,Date Time,Test Time (s),Step Time (s),Cycle Index,Step Index,Current (A),Voltage (V)"]
+    lines += [f"{i},{s},{t},{t},1,1,0.5,3.7" for i, (s, t) in enumerate(zip(stamps, times), 1)]
+    path.write_text("\n".join(lines) + "\n")
+    return path
+
+
+def test_naive_wall_clock_across_dst_fall_back(tmp_path):
+    """Berlin 2024-10-27: 02:30 happens twice; the test time says which is which."""
+    p = _arbin_with_stamps(tmp_path / "dst.csv", ["10/27/2024 01:30:00.000", "10/27/2024 02:30:00.000",
+                                                  "10/27/2024 02:30:00.000", "10/27/2024 03:30:00.000"],
+                           [0.0, 3600.0, 7200.0, 10800.0])
+    df, meta = cyclerkit.read(p, tz="Europe/Berlin")
+    t0 = dt.datetime(2024, 10, 26, 23, 30, tzinfo=dt.timezone.utc)  # 01:30 CEST
+    assert meta.start_time_utc == t0
+    np.testing.assert_allclose(df["unix_time_second"], t0.timestamp() + np.array([0, 3600, 7200, 10800.0]))
+
+
+@pytest.mark.xfail(strict=True, reason="a test whose first naive timestamp falls in the repeated hour of a DST "
+                   "fall-back (Europe/Berlin 2024-10-27 02:30) gets unix_time_second all NaN and start_time_utc None "
+                   "(_record.to_unix uses ambiguous='NaT'); the warning says 'disagree by nan s'")
+def test_naive_wall_clock_starting_in_ambiguous_hour(tmp_path):
+    p = _arbin_with_stamps(tmp_path / "amb.csv", ["10/27/2024 02:30:00.000", "10/27/2024 02:30:10.000",
+                                                  "10/27/2024 02:30:20.000"], [0.0, 10.0, 20.0])
+    df, meta = cyclerkit.read(p, tz="Europe/Berlin")
+    # either reading (02:30 CEST = 00:30 UTC, or 02:30 CET = 01:30 UTC) is defensible; no time at all is not
+    assert meta.start_time_utc in (dt.datetime(2024, 10, 27, 0, 30, tzinfo=dt.timezone.utc),
+                                   dt.datetime(2024, 10, 27, 1, 30, tzinfo=dt.timezone.utc))
+    assert np.isfinite(df["unix_time_second"]).all()
+    assert not any("nan" in w for w in meta.warnings)

@@ -475,3 +475,50 @@ def test_eis_file_is_read():
     rows = [ln.split("\t") for ln in lines[12:] if ln.strip()]
     assert len(df) == len(rows)
     np.testing.assert_allclose(df["frequency_hertz"], [float(r[0]) for r in rows])
+
+
+#: raw header -> (canonical column, factor or "duration")
+OTHER_COLUMNS = {
+    "Rec#": ("record_index", 1.0), "Rec": ("record_index", 1.0),
+    "Cyc#": ("cycle_count", 1.0), "Cycle C": ("cycle_count", 1.0), "Step": ("step_id", 1.0),
+    "Step (Sec)": ("step_time_second", 1.0), "Step (Min)": ("step_time_second", 60.0),
+    "Step Time (sec)": ("step_time_second", 1.0), "StepTime": ("step_time_second", "duration"),
+    "Amp-hr": ("step_cumulative_capacity_ah", 1.0), "mAmp-hr": ("step_cumulative_capacity_ah", 1e-3),
+    "Cap. [Ah]": ("step_cumulative_capacity_ah", 1.0), "Capacity": ("step_cumulative_capacity_ah", 1.0),
+    "Watt-hr": ("step_cumulative_energy_wh", 1.0), "mWatt-hr": ("step_cumulative_energy_wh", 1e-3),
+    "Ener. [Wh]": ("step_cumulative_energy_wh", 1.0), "Energy": ("step_cumulative_energy_wh", 1.0),
+    "ACImp/Ohms": ("ac_internal_resistance_ohm", 1.0), "DCIR/Ohms": ("dc_internal_resistance_ohm", 1.0),
+    "Temp 1": ("temperature_t1_celsius", 1.0),
+}
+
+
+@pytest.mark.parametrize("name", ALL)
+def test_other_columns_match_raw(name):
+    """Step time, capacity (Ah / mAh), energy, counters, resistances, temperature: every row."""
+    spec = SPECS[name]
+    r = raw(name)
+    df, meta = parsed(name)
+    n = kept(name)
+    checked = 0
+    for src, (target, f) in OTHER_COLUMNS.items():
+        if src not in r.header:
+            continue
+        assert target in df.columns, (src, target)
+        if f == "duration":
+            want = np.array([raw_duration_s(x) for x in r.col(src)]) * spec.time_factor_s
+        else:
+            want = r.floats(src) * f
+        np.testing.assert_allclose(df[target].to_numpy(float), want[:n], rtol=1e-12, atol=1e-12, err_msg=src)
+        checked += 1
+    assert checked >= 5
+
+
+@pytest.mark.parametrize("name", WITH_STATE)
+def test_step_type_follows_state(name):
+    spec = SPECS[name]
+    r = raw(name)
+    df, _ = parsed(name)
+    n = kept(name)
+    st = [s.strip() for s in r.col(spec.state_col)][:n]
+    want = [{"C": "CHG", "D": "DCH", "R": "REST", "O": "REST"}.get(s, "OTHER") for s in st]
+    assert list(df["step_type"].astype(str)) == want
