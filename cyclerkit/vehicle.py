@@ -527,7 +527,7 @@ def _cell_model(cell: Any) -> Any:
 
 
 def pack_response(cell: Any, time_s: np.ndarray, duration_s: np.ndarray, power_W: np.ndarray,
-                  pack: PackConfig, *, ecm_iterations: int = 3) -> dict[str, np.ndarray]:
+                  pack: PackConfig, *, ecm_iterations: int | None = None) -> dict[str, np.ndarray]:
     """Pack current / voltage / SOC / temperature for a per-interval pack power
     (W, + = charging) held over each interval, via
     :func:`cyclerkit.ecm.simulate_power`.
@@ -546,7 +546,7 @@ def pack_response(cell: Any, time_s: np.ndarray, duration_s: np.ndarray, power_W
     res = ecm.simulate_power(model, t, p, n_series=pack.n_series, n_parallel=pack.n_parallel,
                              soc0=pack.soc0, ambient_C=pack.ambient_C,
                              current_limit_A=pack.current_limit_A, v_min_V=v_min, v_max_V=v_max,
-                             max_iterations=ecm_iterations)
+                             **({} if ecm_iterations is None else {"max_iterations": int(ecm_iterations)}))
     return _unpack_power_result(res, p.size)
 
 
@@ -586,7 +586,7 @@ def _end_state(x: np.ndarray, n: int) -> np.ndarray:
 
 def simulate_drive(cycle: DriveCycle, vehicle: VehicleConfig, cell: Any, *,
                    soc0: float | None = None, ambient_C: float | None = None,
-                   ecm_iterations: int = 3) -> DriveResult:
+                   ecm_iterations: int | None = None) -> DriveResult:
     """Backward-facing simulation of *vehicle* on *cycle* with the pack built
     from *cell* (a :class:`cyclerkit.ecm.CellModel` or a parameters.json path).
 
