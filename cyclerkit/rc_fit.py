@@ -488,8 +488,8 @@ def _ecm_response(t: np.ndarray, levels: np.ndarray, t_change: np.ndarray, r0: f
 
 def fit_pulse_rest(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarray, *, n_rc: int = 2,
                    warm_start: RelaxationFit | dict | None = None, dt_s: float | None = None,
-                   max_points: int = 1500, fit_ocv_slope: bool = True, tau_min_samples: float = 3.0,
-                   tau_max_fraction: float = 1.0 / 3.0) -> RelaxationFit:
+                   max_points: int = 1500, fit_ocv_slope: bool = True, fit_hysteresis: bool = False,
+                   tau_min_samples: float = 3.0, tau_max_fraction: float = 1.0 / 3.0) -> RelaxationFit:
     """Fit R0 and ``n_rc`` RC pairs to a whole pulse + rest by simulating the ECM.
 
     The window should start at rest (the RC branches are taken as relaxed at
@@ -499,7 +499,10 @@ def fit_pulse_rest(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndar
 
     with ``Q`` the charge drawn from the window start (Ah) and ``k1``, ``k2``
     the OCV slope and curvature (V/Ah, V/Ah^2, fitted when ``fit_ocv_slope``)
-    so that a 10 % DOD step that moves the OCV is modelled; ``V_k`` is the exact response of each RC pair to
+    so that a 10 % DOD step that moves the OCV is modelled; with
+    ``fit_hysteresis`` (for a pulse that reverses the current direction) a
+    term ``H (1 - exp(-|Q| / q_h))`` models the OCV moving from one
+    hysteresis branch to the other over the first ``~q_h`` Ah; ``V_k`` is the exact response of each RC pair to
     the piecewise-constant current (:func:`piecewise_current`).  The reported
     ``ocv_V`` is the OCV at the end of the window.  Bounds on tau as in
     :func:`fit_relaxation`, with the rest being the time from the last current
@@ -585,6 +588,9 @@ def fit_pulse_rest(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndar
     params.add("ocv0", value=float(v_all[0]), min=float(v_all.min()) - v_span, max=float(v_all.max()) + v_span)
     params.add("ocv_slope", value=0.0, vary=fit_ocv_slope)
     params.add("ocv_curv", value=0.0, vary=fit_ocv_slope)
+    q_win = float(np.max(np.abs(q_full))) or 1e-9
+    params.add("hyst", value=0.0, vary=fit_hysteresis, min=-v_span, max=v_span)
+    params.add("hyst_q", value=0.05 * q_win, vary=fit_hysteresis, min=1e-3 * q_win, max=0.5 * q_win)
     params.add("r0", value=float(np.clip(r0_guess, 1e-9, r_max * 0.9)), min=0.0, max=r_max)
     for k in range(n_rc):
         params.add(f"r{k + 1}", value=float(np.clip(r_init[k], r_max * 1e-6, r_max * 0.9)), min=0.0, max=r_max)
@@ -594,6 +600,7 @@ def fit_pulse_rest(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndar
         r = np.array([pv[f"r{k + 1}"] for k in range(n_rc)])
         tau = np.array([pv[f"tau{k + 1}"] for k in range(n_rc)])
         return pv["ocv0"] + (pv["ocv_slope"] + pv["ocv_curv"] * qq) * qq + \
+            pv["hyst"] * -np.expm1(-np.abs(qq) / pv["hyst_q"]) + \
             _ecm_response(tt, levels, tc, pv["r0"], r, tau)
 
     res = lmfit.minimize(lambda p: model(p.valuesdict(), td, qd) - vd, params, method="leastsq")
@@ -605,7 +612,8 @@ def fit_pulse_rest(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndar
     full = v_all - model(pv, t, q_full)
     rs, ts, order, se = _sorted_pairs(r, tau, se)
     at_b = _rename_bounds(at_b, order)
-    ocv_end = float(pv["ocv0"] + (pv["ocv_slope"] + pv["ocv_curv"] * q_full[-1]) * q_full[-1])
+    ocv_end = float(pv["ocv0"] + (pv["ocv_slope"] + pv["ocv_curv"] * q_full[-1]) * q_full[-1]
+                    + pv["hyst"] * -np.expm1(-abs(q_full[-1]) / pv["hyst_q"]))
     return RelaxationFit(
         n_rc=n_rc, ocv_V=ocv_end, r_ohm=rs.tolist(), tau_s=ts.tolist(),
         c_F=(ts / np.where(rs > 0, rs, np.nan)).tolist(), stderr=se,
@@ -613,7 +621,8 @@ def fit_pulse_rest(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndar
         success=success, aic=float(res.aic), bic=float(res.bic), message=msg, r0_ohm=float(pv["r0"]),
         n_points=len(td), dt_s=float(dt_s), tau_bounds_s=(float(tau_min), float(tau_max)),
         method="pulse_rest", extra={"ocv_slope_V_per_Ah": float(pv["ocv_slope"]),
-                                           "ocv_curvature_V_per_Ah2": float(pv["ocv_curv"])})
+                                           "ocv_curvature_V_per_Ah2": float(pv["ocv_curv"]),
+                                           "hysteresis_V": float(pv["hyst"]) if fit_hysteresis else None})
 
 
 # ----------------------------------------------------------------------------------------------
@@ -734,7 +743,10 @@ def fit_all(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, *, n_rc: int
         ``message``, ``r0_ohm`` (pulse_rest only), ``bic_n1``, ``bic_n2``,
         ``bic_n3``, ``n_rc_supported`` (smallest n whose BIC is within
         ``bic_margin`` of the best among the successful fits; 0 when none
-        succeeded), ``dt_s``, ``method``.
+        succeeded), ``dt_s``, ``after_reversal`` (the pulse reverses the
+        current direction of the previous loaded step: the OCV moves between
+        hysteresis branches during it; the pulse + rest fit then models that
+        transition), ``method``.
 
     Raises
     ------
@@ -761,11 +773,15 @@ def fit_all(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, *, n_rc: int
     i = np.nan_to_num(df["current_ampere"].to_numpy(dtype=float))
     ns = sorted(set(compare_n) | {n_rc})
     last_fit: dict[tuple, RelaxationFit] = {}
+    kinds_all = steps["kind"].to_numpy().astype(str)
+    cur_all = steps["current_mean_A"].to_numpy(dtype=float)
     rows = []
     errors = []
     for k in ks:
         w = relaxation_window(df, steps, int(k))
         direction = "charge" if w["current_A"] > 0 else "discharge"
+        prev_load = [j for j in range(int(k) - 2, -1, -1) if kinds_all[j] != "rest"]
+        reversal = bool(prev_load) and np.sign(cur_all[prev_load[0]]) != np.sign(w["current_A"])
         key_base = (direction, round(np.log2(max(w["pulse_duration_s"], 1e-3))))
         fits: dict[int, RelaxationFit | None] = {}
         err = ""
@@ -783,7 +799,7 @@ def fit_all(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, *, n_rc: int
                     a = max(prev_rest_start, a_l - 20)
                     b = int(steps["stop_row"].iloc[k])
                     f = fit_pulse_rest(t[a:b], i[a:b], v[a:b], n_rc=n, warm_start=ws, max_points=max_points,
-                                       tau_max_fraction=tau_max_fraction)
+                                       fit_hysteresis=reversal, tau_max_fraction=tau_max_fraction)
             except DataError as exc:
                 f, err = None, str(exc)
             fits[n] = f
@@ -807,6 +823,7 @@ def fit_all(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, *, n_rc: int
         else:
             row["n_rc_supported"] = 0
         row["dt_s"] = w["dt_s"]
+        row["after_reversal"] = reversal
         row["method"] = method
         rows.append(row)
     out = pd.DataFrame(rows)
