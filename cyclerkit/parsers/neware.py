@@ -115,12 +115,11 @@ _STEP_TYPES = (
 
 def canonical_step_type(values: np.ndarray) -> np.ndarray:
     """Canonical step types (``CC_CHG``, ``REST`` ...) from Neware ``Step Type`` strings."""
-    s = pd.Series(values, dtype="string").str.strip().fillna("")
-    codes, uniques = pd.factorize(s)
+    codes, uniques = pd.factorize(np.asarray(values, dtype=object))  # few distinct spellings
     lut = np.empty(len(uniques) + 1, dtype=object)
     lut[-1] = "OTHER"
     for k, u in enumerate(uniques):
-        norm = re.sub(r"[_\-]+", " ", str(u).upper()).strip()
+        norm = re.sub(r"[_\-]+", " ", str(u).strip().upper()).strip()
         lut[k] = next((canon for pat, canon in _STEP_TYPES if re.fullmatch(pat, norm)), "OTHER")
     return lut[np.where(codes >= 0, codes, -1)]
 

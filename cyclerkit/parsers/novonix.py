@@ -89,8 +89,10 @@ LAYOUTS = (NOVONIX_CSV,)
 
 def step_codes(values: np.ndarray) -> np.ndarray:
     """Integer ``Step Type`` codes from the text column (NaN where not a number)."""
-    return pd.to_numeric(pd.Series(values, dtype="string").str.strip(), errors="coerce").to_numpy(
-        "float64", na_value=np.nan)
+    codes, uniques = pd.factorize(np.asarray(values, dtype=object))  # a handful of distinct codes
+    lut = np.append(pd.to_numeric(pd.Series([str(u).strip() for u in uniques], dtype=object),
+                                  errors="coerce").to_numpy("float64", na_value=np.nan), np.nan)
+    return lut[np.where(codes >= 0, codes, -1)]
 
 
 def _fixup(cols: dict[str, SourceColumn], meta: RecordMetadata) -> None:
