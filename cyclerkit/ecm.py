@@ -947,7 +947,8 @@ def simulate(model: CellModel, time_s, current_A, *, soc0: float, temperature0_C
         Ambient temperature, degC.
     thermal : bool
         Evolve the cell temperature with the lumped model (needs the model's
-        CT and RT; otherwise the cell stays at *temperature0_C*).
+        CT and RT).  Otherwise the cell stays at *temperature0_C* when given,
+        else follows *ambient_C*.
     hysteresis : bool
         Use the charge/discharge OCV branches (module docstring); False uses
         the mean OCV.
@@ -983,7 +984,10 @@ def simulate(model: CellModel, time_s, current_A, *, soc0: float, temperature0_C
     if thermal_on:
         rt = model.thermal_resistance_K_per_W
         inc_t = dt / (rt * model.heat_capacity_J_per_K)
-    temp = np.full(n, T0)
+    if thermal_on or temperature0_C is not None:
+        temp = np.full(n, T0)
+    else:
+        temp = ta.copy()          # no thermal model and no start temperature: the cell follows ambient
     vrc = np.zeros((nrc, n))
     iterations = 0
     newton = thermal_on and model._t_dependent
@@ -1141,7 +1145,7 @@ class VoltageSimulationResult:
 def _driven_loop(model: CellModel, dt: np.ndarray, target: np.ndarray, *, voltage_mode: bool, soc0: float,
                  T0: float, ta: np.ndarray, i_lo: float, i_hi: float, vmin: float, vmax: float,
                  thermal: bool, hysteresis: bool, v0: np.ndarray, h0: float, max_iterations: int,
-                 soc_tol: float, temperature_tol_K: float) -> dict[str, Any]:
+                 soc_tol: float, temperature_tol_K: float, follow_ambient: bool = False) -> dict[str, Any]:
     """Sequential per-step solve for the current giving *target* (cell power
     W, or terminal voltage V), with the same discretisation as
     :func:`simulate`.  Parameters are looked up (vectorised) along a
@@ -1162,7 +1166,7 @@ def _driven_loop(model: CellModel, dt: np.ndarray, target: np.ndarray, *, voltag
     hscale = model.hysteresis_soc_scale
     hk = 1.0 / (q * hscale) if hscale > 0 else 0.0
     soc_traj = np.full(n, float(soc0))
-    temp_traj = np.full(n, float(T0))
+    temp_traj = ta.copy() if follow_ambient else np.full(n, float(T0))
     if not voltage_mode and n > 1:
         # predictor: current ~ P / OCV(soc0) makes the first pass's SOC
         # trajectory close, so 2-3 passes reach the tolerances
@@ -1292,6 +1296,8 @@ def _driven_loop(model: CellModel, dt: np.ndarray, target: np.ndarray, *, voltag
             if thermal_on:
                 tgt = ta_l[k] + rt * heat
                 T = tgt + (T - tgt) * a_t[k]
+            elif follow_ambient and k + 1 < n:
+                T = ta_l[k + 1]
         new_soc = np.array(soc_o)
         new_temp = np.array(temp_o)
         converged = (float(np.max(np.abs(new_soc - soc_traj))) <= soc_tol
@@ -1384,7 +1390,8 @@ def simulate_power(model: CellModel, time_s, power_W, *, n_series: int = 1, n_pa
                        i_lo=-ilim, i_hi=ilim, vmin=-math.inf if vmin is None else float(vmin),
                        vmax=math.inf if vmax is None else float(vmax), thermal=thermal,
                        hysteresis=hysteresis, v0=v0, h0=hysteresis0, max_iterations=max_iterations,
-                       soc_tol=soc_tol, temperature_tol_K=temperature_tol_K)
+                       soc_tol=soc_tol, temperature_tol_K=temperature_tol_K,
+                       follow_ambient=(not thermal or model.isothermal) and temperature0_C is None)
     i_cell, v_cell = out["current"], out["voltage"]
     delivered = i_cell * v_cell * (ns * npar)
     return PowerSimulationResult(
@@ -1425,7 +1432,8 @@ def simulate_voltage(model: CellModel, time_s, voltage_V, *, soc0: float, ambien
                        i_hi=math.inf if current_limit_A is None else float(current_limit_A),
                        vmin=-math.inf, vmax=math.inf, thermal=thermal, hysteresis=hysteresis, v0=v0,
                        h0=hysteresis0, max_iterations=max_iterations, soc_tol=soc_tol,
-                       temperature_tol_K=temperature_tol_K)
+                       temperature_tol_K=temperature_tol_K,
+                       follow_ambient=(not thermal or model.isothermal) and temperature0_C is None)
     return VoltageSimulationResult(time_s=t, voltage_target_V=target, current_A=out["current"],
                                    voltage_V=out["voltage"], soc=out["soc"], temperature_C=out["temperature"],
                                    v_rc_V=out["v_rc"], hysteresis_state=out["h"],

@@ -119,6 +119,13 @@ def test_thermal_steady_state_is_rt_times_i2_rtotal():
     # isothermal run stays at the start temperature
     iso = simulate(cell, t, np.full(t.size, -i), soc0=0.5, ambient_C=20.0, thermal=False)
     assert np.all(iso.temperature_C == 20.0)
+    # without a thermal model the cell follows a varying ambient, unless a start temperature is given
+    ramp = np.linspace(10.0, 30.0, t.size)
+    assert np.array_equal(simulate(cell, t, 0.0, soc0=0.5, ambient_C=ramp, thermal=False).temperature_C, ramp)
+    assert np.all(simulate(cell, t, 0.0, soc0=0.5, ambient_C=ramp, thermal=False,
+                           temperature0_C=15.0).temperature_C == 15.0)
+    pw = simulate_power(cell, t[:50], -5.0, soc0=0.5, ambient_C=ramp[:50], thermal=False)
+    assert np.array_equal(pw.temperature_C, ramp[:50])
 
 
 def sequential_reference(cell, t, cur, soc0, ambient, h0=0.0):
