@@ -136,9 +136,13 @@ _WORD = re.compile(r"[A-Za-z\u00c0-\uffff]{2,}")
 
 
 def _has_words(line: str) -> bool:
-    """A header line has at least two alphabetic tokens; data lines rarely do."""
+    """Cheap pre-filter: a header line has two alphabetic tokens or is mostly
+    letters (terse headers such as ``t;U;I``); numeric data lines are not."""
     it = _WORD.finditer(line)
-    return next(it, None) is not None and next(it, None) is not None
+    if next(it, None) is not None and next(it, None) is not None:
+        return True
+    letters = sum(ch.isalpha() for ch in line)
+    return letters >= 0.3 * max(1, len(line.replace(" ", "")))
 
 
 def _unique_names(headers: list[str]) -> list[str]:
