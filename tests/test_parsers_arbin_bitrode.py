@@ -290,3 +290,27 @@ def test_naive_wall_clock_starting_in_ambiguous_hour(tmp_path):
                                    dt.datetime(2024, 10, 27, 1, 30, tzinfo=dt.timezone.utc))
     assert np.isfinite(df["unix_time_second"]).all()
     assert not any("nan" in w for w in meta.warnings)
+
+
+@pytest.mark.parametrize("unit,values,celsius", [("C", [25.5, 30.0], [25.5, 30.0]), ("\u00b0C", [25.5, 30.0], [25.5, 30.0]),
+                                                 ("F", [77.0, 212.0], [25.0, 100.0]),
+                                                 ("K", [298.15, 373.15], [25.0, 100.0])])
+def test_arbin_temperature_units(tmp_path, unit, values, celsius):
+    p = tmp_path / "temp.csv"
+    p.write_bytes(("Data Point,Date Time,Test Time (s),Step Time (s),Cycle Index,Step Index,Current (A),Voltage (V),"
+                   f"Aux_Temperature_1 ({unit})\n"
+                   f"1,09/20/2024 08:32:34.558,1,1,1,1,0.5,3.7,{values[0]}\n"
+                   f"2,09/20/2024 08:32:35.558,2,2,1,1,0.5,3.7,{values[1]}\n").encode("cp1252"))
+    df, meta = cyclerkit.read(p)
+    np.testing.assert_allclose(df["temperature_t1_celsius"], celsius, atol=1e-9)
+
+
+def test_arbin_hours_microamps_millivolts(tmp_path):
+    p = tmp_path / "units.csv"
+    p.write_text("Data Point,Date Time,Test Time (h),Step Time (s),Cycle Index,Step Index,Current (uA),Voltage (mV)\n"
+                 "1,09/20/2024 08:32:34.558,0.5,1,1,1,-500,3700\n2,09/20/2024 09:32:34.558,1.5,2,1,1,250,3650\n")
+    df, meta = cyclerkit.read(p)
+    np.testing.assert_allclose(df["test_time_second"], [1800.0, 5400.0])
+    np.testing.assert_allclose(df["current_ampere"], [-5e-4, 2.5e-4])
+    np.testing.assert_allclose(df["voltage_volt"], [3.7, 3.65])
+    assert meta.start_time_utc == dt.datetime(2024, 9, 20, 8, 2, 34, 558000, tzinfo=dt.timezone.utc)

@@ -456,25 +456,25 @@ def test_detection_is_by_content_not_name(name, tmp_path):
     assert meta.format == ref_meta.format
 
 
-def test_eis_file_is_rejected_cleanly():
-    """The EDA impedance sweep is not a time series layout; the error names the file and what was seen."""
-    p = shared_file(*MACCOR, "maccor_test_file_4267-66-6519.EDA0001.041")
-    with pytest.raises(cyclerkit.CyclerkitError) as ei:
-        cyclerkit.read(p)
-    msg = str(ei.value)
-    assert p.name in msg
-    assert "MACCOR, INC." in msg
-
-
-@pytest.mark.xfail(strict=True, reason="Maccor EIS export (.EDA####.###: 9-line preamble, Freq(Hz), Z'(a), Z''(b)) "
-                   "in real_exports/maccor is not read: UnknownFormatError; issue 2 asks for every layout there")
 def test_eis_file_is_read():
+    """The EDA impedance sweep: 9-line free-text preamble, blank line, header, blank line, 60 rows."""
     p = shared_file(*MACCOR, "maccor_test_file_4267-66-6519.EDA0001.041")
-    df, _ = cyclerkit.read(p)
-    lines = [ln.rstrip("\r") for ln in p.read_text(encoding="latin-1").split("\n")]
+    lines = [ln.rstrip("\r") for ln in p.read_bytes().decode("latin-1").split("\n")]
+    header = lines[10].split("\t")
+    assert header[:5] == ["Freq(Hz)", "Polar(V)", "time(sec)", "Z'(a)", "Z''(b)"]
     rows = [ln.split("\t") for ln in lines[12:] if ln.strip()]
-    assert len(df) == len(rows)
-    np.testing.assert_allclose(df["frequency_hertz"], [float(r[0]) for r in rows])
+    col = {h: np.array([float(r[k]) for r in rows]) for k, h in enumerate(header) if h in
+           ("Freq(Hz)", "time(sec)", "Z'(a)", "Z''(b)", "V-DC")}
+    df, meta = cyclerkit.read(p)
+    assert meta.format.startswith("maccor")
+    assert len(df) == len(rows) == 60
+    np.testing.assert_array_equal(df["frequency_hertz"], col["Freq(Hz)"])
+    np.testing.assert_array_equal(df["real_impedance_ohm"], col["Z'(a)"])
+    np.testing.assert_array_equal(df["imaginary_impedance_ohm"], col["Z''(b)"])
+    np.testing.assert_array_equal(df["test_time_second"], col["time(sec)"])
+    np.testing.assert_array_equal(df["voltage_volt"], col["V-DC"])
+    assert df["frequency_hertz"].iloc[0] == 999999.0 and df["frequency_hertz"].iloc[-1] == 1.25892
+    assert (df["current_ampere"] == 0).all()  # open-circuit sweep: no DC current
 
 
 #: raw header -> (canonical column, factor or "duration")
@@ -522,3 +522,35 @@ def test_step_type_follows_state(name):
     st = [s.strip() for s in r.col(spec.state_col)][:n]
     want = [{"C": "CHG", "D": "DCH", "R": "REST", "O": "REST"}.get(s, "OTHER") for s in st]
     assert list(df["step_type"].astype(str)) == want
+
+
+def test_decimal_comma_multiline_preamble(tmp_path):
+    """maccor_two-style export (German locale): decimal commas, 'Md' states, TestTime in minutes."""
+    pre = ("Name:\tCELL9\nChannel:\t5\nTester\tMaccor #2\nProcedure\tP.000\nDescription\td\n"
+           "Started\t6/5/2021 3:40:24 PM\nSCap\t0,017\n\n")
+    hdr = ("Rec\tCycle P\tCycle C\tStep\tTestTime\tStepTime\tCap. [Ah]\tEner. [Wh]\tCurrent [A]\tVoltage [V]\tMd\tES\t"
+           "DPT Time\n\n")
+    rows = "".join(f"{i}\t0\t1\t1\t{i},000000\t{i},000000\t0,00{i}\t0,00{i}\t0,{i}5000\t3,{i}500\t"
+                   f"{'D' if i > 3 else 'C'}\t0\t6/5/2021 3:4{i}:24 PM\t\n" for i in range(1, 8))
+    p = tmp_path / "two.txt"
+    p.write_bytes((pre + hdr + rows).encode("latin-1"))
+    df, meta = cyclerkit.read(p)
+    assert meta.format == "maccor_txt" and meta.channel == "5"
+    np.testing.assert_allclose(df["test_time_second"], 60.0 * np.arange(1, 8))
+    np.testing.assert_allclose(df["voltage_volt"], [3.15, 3.25, 3.35, 3.45, 3.55, 3.65, 3.75])
+    np.testing.assert_allclose(df["current_ampere"], [0.15, 0.25, 0.35, -0.45, -0.55, -0.65, -0.75])
+    np.testing.assert_allclose(df["step_cumulative_capacity_ah"], 0.001 * np.arange(1, 8))
+    assert meta.start_time_utc == _utc(2021, 6, 5, 15, 40, 24)
+
+
+def test_utf8_bom_and_crlf(tmp_path):
+    text = ("\ufeffToday's Date 04/04/2016  Date of Test:\t03/31/2016\t Filename:\tx Procedure: P\tComment/Barcode: C\r\n"
+            "Rec#\tCyc#\tStep\tTest (Sec)\tStep (Sec)\tAmp-hr\tWatt-hr\tAmps\tVolts\tState\tES\tDPt Time\r\n"
+            "1\t0\t1\t0\t0\t0\t0\t0.5\t3.7\tD\t0\t03/31/2016 16:00:00\r\n"
+            "2\t0\t2\t1\t0\t0\t0\t0.25\t3.8\tC\t0\t03/31/2016 16:00:01\r\n")
+    p = tmp_path / "bom.001"
+    p.write_bytes(text.encode("utf-8"))
+    df, meta = cyclerkit.read(p)
+    assert meta.format == "maccor_txt"
+    np.testing.assert_array_equal(df["current_ampere"], [-0.5, 0.25])
+    np.testing.assert_array_equal(df["voltage_volt"], [3.7, 3.8])
