@@ -320,7 +320,8 @@ def identify_arx(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarra
         cp = J @ cov @ J.T
         stderr = {nm: float(np.sqrt(max(cp[k, k], 0.0))) for k, nm in enumerate(names)}
     # simulation error of the identified model (OCV offset and drift by LS)
-    y_sim = signal.lfilter(b, a, i) if np.all(np.isfinite(b)) else np.full(len(i), np.nan)
+    with np.errstate(over="ignore", invalid="ignore"):
+        y_sim = signal.lfilter(b, a, i) if np.all(np.isfinite(b)) else np.full(len(i), np.nan)
     q = np.concatenate(([0.0], np.cumsum(i[:-1] * dt))) / 3600.0
     if mode != "plain":
         X = np.column_stack((np.ones_like(q), q)) if mode == "drift" else np.ones((len(q), 1))
@@ -337,7 +338,10 @@ def identify_arx(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarra
         o = np.asarray(ocv_V, dtype=float)
         ocv_end = float(o[-1]) if o.ndim else float(o)
         err = y - y_sim
-    rmse = float(np.sqrt(np.mean(err ** 2)) * 1e3) if np.all(np.isfinite(err)) else np.nan
+    with np.errstate(over="ignore", invalid="ignore"):
+        rmse = float(np.sqrt(np.mean(err ** 2)) * 1e3) if np.all(np.isfinite(err)) else np.nan
+    if not np.isfinite(rmse):
+        rmse = np.nan                 # an unstable identified model: no simulation error to report
     c_f = (tau / rk).tolist() if not msg else [np.nan] * n_rc
     success = not msg and np.isfinite(r0) and r0 > 0 and np.all(rk > 0)
     if not msg and not success:
@@ -379,7 +383,7 @@ class RLSResult:
 
 
 def recursive_least_squares(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarray, *,
-                            n_rc: int = 2, forgetting: float = 0.999, delta: float = 1e4,
+                            n_rc: int = 2, forgetting: float = 0.999, delta: float = 1e8,
                             ocv_drift: bool = False, map_every: int = 10,
                             theta0: np.ndarray | None = None) -> RLSResult:
     """Recursive least squares with exponential forgetting on the differenced
@@ -392,7 +396,8 @@ def recursive_least_squares(time_s: np.ndarray, current_A: np.ndarray, voltage_V
         P <- (P - K phi' P) / lambda
 
     with regressors scaled to unit RMS (P0 = ``delta`` x identity in the
-    scaled space).  Cost is O(p^2) per sample in a Python loop (p = 2n+1 or
+    scaled space; a large ``delta`` keeps the prior from biasing the weakly
+    determined slow pole).  Cost is O(p^2) per sample in a Python loop (p = 2n+1 or
     2n+2 parameters): about 10^5 samples per second.
 
     Returns
@@ -417,6 +422,7 @@ def recursive_least_squares(time_s: np.ndarray, current_A: np.ndarray, voltage_V
         k = Pphi / (lam + phi @ Pphi)
         th = th + k * (Y[n] - phi @ th)
         P = (P - np.outer(k, Pphi)) / lam
+        P = 0.5 * (P + P.T)                  # keep P symmetric against round-off
         out[n + offset] = th / scale
     rows = []
     for n in range(offset, len(t), max(int(map_every), 1)):
@@ -435,8 +441,8 @@ def fit_all(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, n_rc: int = 
     parameter columns as :func:`cyclerkit.rc_fit.fit_all` for comparison.
 
     Each window runs from up to ``pre_rest_samples`` samples of the rest
-    before the pulse to the end of the rest after it, resampled to its median
-    sampling interval.  ``bic_n*`` and ``n_rc_supported`` are NaN / 0 (no
+    before the pulse to the end of the rest after it, resampled to the
+    coarser of the pulse's and the rest's median sampling intervals.  ``bic_n*`` and ``n_rc_supported`` are NaN / 0 (no
     model comparison here); ``rmse_mV`` is the simulation error.
     """
     from .rc_fit import analysable_rests, relaxation_window
@@ -457,8 +463,12 @@ def fit_all(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, n_rc: int = 
                                "direction": "charge" if w["current_A"] > 0 else "discharge",
                                "pulse_current_A": w["current_A"], "pulse_duration_s": w["pulse_duration_s"],
                                "rest_s": w["rest_s"], "n_rc": n_rc}
+        # grid: the coarsest typical sampling of the pulse and the rest, so that resampling never
+        # interpolates voltage curvature the logger did not see
+        dts = steps["dt_median_s"].to_numpy(dtype=float)[[k - 1, k]]
+        dt_grid = float(np.nanmax(dts)) if np.isfinite(dts).any() else None
         try:
-            res = identify_arx(t[a:b], i[a:b], v[a:b], n_rc=n_rc, ocv_drift=ocv_drift)
+            res = identify_arx(t[a:b], i[a:b], v[a:b], n_rc=n_rc, ocv_drift=ocv_drift, dt_s=dt_grid)
             msg = res.message
         except DataError as exc:
             res, msg = None, str(exc)
