@@ -156,9 +156,15 @@ class MotorMap:
         generating map for T < 0); vectorised bilinear lookup."""
         w = np.abs(np.asarray(speed_rad_s, float))
         tq = np.asarray(torque_Nm, float)
-        em = _bilinear(self._speed_rad_s, self.torque_Nm, self.efficiency_motoring, w, np.abs(tq))
-        eg = _bilinear(self._speed_rad_s, self.torque_Nm, self.efficiency_generating, w, np.abs(tq))
-        return np.where(tq >= 0, em, eg)
+        w, tq = np.broadcast_arrays(w, tq)
+        gen = tq < 0
+        if not gen.any():
+            return _bilinear(self._speed_rad_s, self.torque_Nm, self.efficiency_motoring, w, tq)
+        out = np.empty(w.shape)
+        mot = ~gen
+        out[mot] = _bilinear(self._speed_rad_s, self.torque_Nm, self.efficiency_motoring, w[mot], tq[mot])
+        out[gen] = _bilinear(self._speed_rad_s, self.torque_Nm, self.efficiency_generating, w[gen], -tq[gen])
+        return out
 
     def electrical_power(self, speed_rad_s: np.ndarray, torque_Nm: np.ndarray) -> np.ndarray:
         """DC electrical power, W (> 0 drawn when motoring, < 0 returned when

@@ -621,7 +621,7 @@ def simulate_drive(cycle: DriveCycle, vehicle: VehicleConfig, cell: Any, *,
     delivered = bat.pop("delivered_power_W")
     empty = _apply_empty_cutoff(bat, delivered, p_dem, pack)
     n_int = load.time_s.size
-    prof = pd.DataFrame({
+    cols = {
         "time_s": load.time_s, "duration_s": load.duration_s,
         "speed_start_m_s": load.speed_start_m_s, "speed_end_m_s": load.speed_end_m_s,
         "speed_m_s": load.speed_m_s, "acceleration_m_s2": load.acceleration_m_s2, "grade": load.grade,
@@ -646,9 +646,10 @@ def simulate_drive(cycle: DriveCycle, vehicle: VehicleConfig, cell: Any, *,
         "limit_battery_power": bat["limit_battery_power"],
         "limit_battery_empty": empty,
         "regen_limited": dt.regen_limited,
-    })
-    limits = limit_summary(prof)
-    return DriveResult(prof, limits, replace(vehicle, pack=pack), cycle, energy_balance(prof),
+    }
+    prof = pd.DataFrame(cols)
+    # the summaries work on the arrays: DataFrame column access costs more than the sums
+    return DriveResult(prof, limit_summary(cols), replace(vehicle, pack=pack), cycle, energy_balance(cols),
                        getattr(model, "capacity_Ah", None))
 
 
@@ -684,13 +685,21 @@ def _apply_empty_cutoff(bat: dict[str, np.ndarray], delivered: np.ndarray, deman
     return empty
 
 
-def limit_summary(profile: pd.DataFrame) -> dict[str, Any]:
-    """Seconds and magnitude of every limit hit (the "cannot follow" report)."""
-    d = profile["duration_s"].to_numpy()
+def _arrays(profile: pd.DataFrame | dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    if isinstance(profile, pd.DataFrame):
+        return {c: profile[c].to_numpy() for c in profile.columns}
+    return {c: np.asarray(v) for c, v in profile.items()}
+
+
+def limit_summary(profile: pd.DataFrame | dict[str, np.ndarray]) -> dict[str, Any]:
+    """Seconds and magnitude of every limit hit (the "cannot follow" report),
+    from a profile DataFrame or a dict of its column arrays."""
+    profile = _arrays(profile)
+    d = profile["duration_s"]
     out: dict[str, Any] = {}
-    short = profile["force_shortfall_N"].to_numpy()
-    v = profile["speed_m_s"].to_numpy()
-    unmet = np.abs(profile["unmet_power_W"].to_numpy())
+    short = profile["force_shortfall_N"]
+    v = profile["speed_m_s"]
+    unmet = np.abs(profile["unmet_power_W"])
     for flag, mag, unit in (("limit_torque", short, "N"), ("limit_power", short, "N"), ("limit_speed", short, "N"),
                             ("limit_controller", short, "N"),
                             ("limit_battery_current", unmet, "W"), ("limit_battery_voltage", unmet, "W"),
@@ -698,7 +707,7 @@ def limit_summary(profile: pd.DataFrame) -> dict[str, Any]:
                             ("regen_limited", None, None)):
         if flag not in profile:
             continue
-        f = profile[flag].to_numpy(bool)
+        f = profile[flag].astype(bool)
         entry: dict[str, Any] = {"seconds": float(d[f].sum()), "intervals": int(f.sum())}
         if mag is not None and f.any():
             entry[f"max_shortfall_{unit}"] = float(mag[f].max())
@@ -706,38 +715,39 @@ def limit_summary(profile: pd.DataFrame) -> dict[str, Any]:
                 entry["shortfall_energy_Wh"] = float(np.sum(mag[f] * v[f] * d[f]) / 3600.0)
             else:
                 entry["unmet_energy_Wh"] = float(np.sum(mag[f] * d[f]) / 3600.0)
-            entry["first_time_s"] = float(profile["time_s"].to_numpy()[f][0])
+            entry["first_time_s"] = float(profile["time_s"][f][0])
         out[flag.removeprefix("limit_")] = entry
     flags = [c for c in ("limit_torque", "limit_power", "limit_speed", "limit_controller", "limit_battery_current",
                          "limit_battery_voltage", "limit_battery_power", "limit_battery_empty") if c in profile]
-    cannot = profile[flags].to_numpy(bool).any(axis=1) & ((short > 0) | (unmet > 1e-6))
+    anyflag = np.logical_or.reduce([profile[c].astype(bool) for c in flags]) if flags else np.zeros(d.size, bool)
+    cannot = anyflag & ((short > 0) | (unmet > 1e-6))
     out["cannot_follow_s"] = float(d[cannot].sum())
     out["cannot_follow_intervals"] = int(cannot.sum())
     return out
 
 
-def energy_balance(profile: pd.DataFrame) -> dict[str, float]:
+def energy_balance(profile: pd.DataFrame | dict[str, np.ndarray]) -> dict[str, float]:
     """Energy flows over the profile, Wh (traction > 0; see keys)."""
-    d = profile["duration_s"].to_numpy()
-    vav = profile["speed_m_s"].to_numpy()
+    profile = _arrays(profile)
+    d = profile["duration_s"]
+    vav = profile["speed_m_s"]
     wh = lambda x: float(np.sum(x * d) / 3600.0)  # noqa: E731
-    ft = profile["tractive_force_N"].to_numpy()
-    pw = ft * vav
-    pm = profile["motor_mech_power_W"].to_numpy()
-    pe = profile["motor_electrical_power_W"].to_numpy()
-    pb = profile["battery_power_W"].to_numpy()
-    i = profile["pack_current_A"].to_numpy()
+    pw = profile["tractive_force_N"] * vav
+    pm = profile["motor_mech_power_W"]
+    pe = profile["motor_electrical_power_W"]
+    pb = profile["battery_power_W"]
+    i = profile["pack_current_A"]
     return {
         "wheel_traction_Wh": wh(np.maximum(pw, 0)),
         "wheel_braking_Wh": wh(np.minimum(pw, 0)),
-        "aero_Wh": wh(profile["force_aero_N"].to_numpy() * vav),
-        "rolling_Wh": wh(profile["force_rolling_N"].to_numpy() * vav),
-        "friction_brake_Wh": wh(profile["friction_brake_force_N"].to_numpy() * vav),
+        "aero_Wh": wh(profile["force_aero_N"] * vav),
+        "rolling_Wh": wh(profile["force_rolling_N"] * vav),
+        "friction_brake_Wh": wh(profile["friction_brake_force_N"] * vav),
         "motor_shaft_motoring_Wh": wh(np.maximum(pm, 0)),
         "motor_shaft_generating_Wh": wh(np.minimum(pm, 0)),
         "motor_electrical_Wh": wh(pe),
         "motor_loss_Wh": wh(np.abs(pe - pm)),
-        "accessory_Wh": wh(profile["accessory_power_W"].to_numpy()),
+        "accessory_Wh": wh(profile["accessory_power_W"]),
         "battery_discharge_Wh": wh(np.maximum(-pb, 0)),
         "battery_charge_Wh": wh(np.maximum(pb, 0)),
         "battery_net_discharge_Wh": wh(-pb),
