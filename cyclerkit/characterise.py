@@ -34,7 +34,9 @@ Pipeline
 4. **Arrhenius** (:mod:`cyclerkit.arrhenius`) across the tests for R0, R1, R2
    (global Ea and per SOC; Tref = ``t_ref_C``) when there are two or more
    temperatures (``require_arrhenius=True`` turns a single temperature into a
-   :class:`DataError`).
+   :class:`DataError`).  Then each R0 point and RC fit is referred from the cell
+   temperature measured at it to its test's temperature with the fitted Ea
+   (:func:`_temperature_correct`), and tables and Arrhenius are refitted once.
 5. **Thermal** (:mod:`cyclerkit.thermal`) from each test with a cell temperature,
    heat ``I^2 R0 + sum Vk^2/Rk`` from the fitted model simulated on the measured
    current (``I (V - OCV)`` if no model can be built); identifiable results
@@ -424,6 +426,9 @@ class LimitEnds:
     s_lo: float | None
     s_hi: float | None
     notes: list[str] = field(default_factory=list)
+    #: OCV slope (V per unit SOC) used at each end: the steeper end is the firmer anchor
+    slope_lo: float = float("nan")
+    slope_hi: float = float("nan")
 
 
 def voltage_limit_ends(test: TestAnalysis, v_min: float, v_max: float, *,
@@ -451,6 +456,7 @@ def voltage_limit_ends(test: TestAnalysis, v_min: float, v_max: float, *,
     p = pts[np.isfinite(pts["ocv_V"].to_numpy(float))].sort_values("soc")
     s_pts, v_pts = p["soc"].to_numpy(float), p["ocv_V"].to_numpy(float)
     s_hi = None
+    slope_hi = slope_lo = float("nan")
     top = int(np.argmax(s_pts))
     below = np.nonzero(s_pts < s_pts[top] - 0.02)[0]
     v_top = float(v_pts[top])
@@ -472,6 +478,7 @@ def voltage_limit_ends(test: TestAnalysis, v_min: float, v_max: float, *,
             ds = max(v_max - v_top, 0.0) / slope
             if ds <= max_extrapolation:
                 s_hi = float(s_pts[top] + ds)
+                slope_hi = float(slope)
             else:
                 notes.append(f"highest OCV point {v_pts[top]:.3f} V is {ds:.3f} SOC below {v_max:.3f} V")
     s_lo = None
@@ -494,12 +501,13 @@ def voltage_limit_ends(test: TestAnalysis, v_min: float, v_max: float, *,
                 ds = max(float(row["ocv_V"]) - v_min, 0.0) / slope
                 if ds <= max_extrapolation:
                     s_lo = float(row["soc"] - ds)
+                    slope_lo = slope
                 else:
                     notes.append(f"OCV after the last discharge {row['ocv_V']:.3f} V is {ds:.3f} SOC above "
                                  f"{v_min:.3f} V")
     else:
         notes.append("no rest after a discharge to the lower cut-off")
-    return LimitEnds(s_lo, s_hi, notes)
+    return LimitEnds(s_lo, s_hi, notes, slope_lo, slope_hi)
 
 
 def _rc_columns(n_rc: int) -> list[str]:
@@ -695,7 +703,7 @@ def pulses_table(test: TestAnalysis) -> pd.DataFrame:
     parts = []
     for name, f in (("lmfit", test.rc_fits), ("arx", test.arx_fits)):
         if f is not None and len(f):
-            g = f.copy()
+            g = f.copy().rename(columns={"method": "fit_method", "temperature_C": "point_temperature_C"})
             g.insert(0, "method", name)
             parts.append(g)
     if not parts:
@@ -804,6 +812,7 @@ def characterise(paths: Sequence | str | Path | pd.DataFrame, *, capacity_Ah: fl
             groups.append([k])
     tests: list[TestAnalysis] = []
     for g in groups:
+        g.sort()                      # files of one test keep the order given (or their start times)
         frames = [recs[k][0] for k in g]
         metas = [recs[k][1] for k in g]
         df, fidx, _ = _concat(frames, metas)
@@ -841,8 +850,12 @@ def characterise(paths: Sequence | str | Path | pd.DataFrame, *, capacity_Ah: fl
     usable = [t for t in tests if t.table is not None]
     if not usable:
         raise DataError("no test could be characterised: " + "; ".join(sum((t.flags for t in tests), [])))
-    # ---- Arrhenius
+    # ---- Arrhenius; then every point referred to its test's temperature and refitted
     arr = _fit_arrhenius(usable, grid, n_rc, t_ref_C, require_arrhenius, flags)
+    if arr and _temperature_correct(usable, arr, n_rc):
+        for t in usable:
+            t.table = build_table(t, grid, n_rc, max_extrapolation=max_extrapolation, threshold=spectrum_threshold)
+        arr = _fit_arrhenius(usable, grid, n_rc, t_ref_C, require_arrhenius, flags)
     # ---- thermal
     vmin, vmax = _voltage_limits(usable)
     result = CharacterisationResult(tests=tests, capacity_Ah=cap, coulombic_efficiency=eta, n_rc=n_rc,
@@ -908,6 +921,11 @@ def _anchor_voltage_limits(tests, cap, user_capacity, t_ref_C, flags) -> float:
     for t in have:
         e = ends[id(t)]
         top = e.s_hi if e.s_hi is not None else 1.0
+        if (e.s_lo is not None and not user_capacity and e.s_hi is not None
+                and e.slope_lo > e.slope_hi and abs(1.0 - (top - e.s_lo) * cap / new_cap) < 0.02):
+            # both ends seen: anchor at the steeper one (a mV of OCV error moves it least;
+            # the entropic change of the OCV with temperature shifts the flat end most)
+            top = e.s_lo + new_cap / cap
         if e.s_hi is not None:
             t.ocv_at_1_V = v_max
         if e.s_lo is not None and not user_capacity and abs(1.0 - (top - e.s_lo) * cap / new_cap) < 0.01:
@@ -964,6 +982,13 @@ def _check_table(t: TestAnalysis, partial: bool):
         what.append("no R0 (needs current steps from or to rest)")
     if not np.isfinite(tab["r1_ohm"]).any():
         what.append("no RC fit (needs rests after pulses, sampled several times within the fastest time constant)")
+    else:
+        f = t.rc_fits
+        s = np.unique(np.round(f["soc"].to_numpy(float)[np.isfinite(f["r1_ohm"].to_numpy(float))] / 0.05))
+        if s.size < 3:
+            kind = getattr(t.protocol, "kind", "unknown")
+            what.append(f"RC fits at only {s.size} SOC point(s) (protocol: {kind}): SOC-dependent tables need "
+                        "pulses or CC steps followed by rests at several SOC (pulse/rest, HPPC or GITT test)")
     if what:
         msg = f"{', '.join(Path(f).name for f in t.files)} ({t.temperature_C:.1f} degC): " + "; ".join(what)
         if not partial:
@@ -1014,6 +1039,68 @@ def _model_heat_fn(result: CharacterisationResult):
             out[a:b] = r.heat_W
         return out
     return heat
+
+
+def _temperature_correct(tests, arr: dict[str, ArrheniusFit], n_rc: int, min_spread_K: float = 0.05) -> bool:
+    """Refer each R0 point and RC fit to its test's temperature with the fitted Ea.
+
+    A test is one temperature in the tables, but the cell warms during it (a
+    pulse at 4 % / K of R0 for Ea = 25 kJ/mol makes 0.5 K matter): each point
+    is scaled by ``f(T_test) / f(T_point)`` with ``f`` the Arrhenius factor and
+    ``T_point`` the measured cell temperature at the edge (R0) or the mean over
+    the rest (RC).  The raw values stay in ``*_raw`` columns.  Returns True if
+    anything changed.
+    """
+    from .arrhenius import arrhenius_factor
+    changed = False
+    for t in tests:
+        col = t.temperature_column
+        if col is None:
+            continue
+        Tm = t.df[col].to_numpy(float)
+        time = t.df["test_time_second"].to_numpy(float)
+        if not np.isfinite(Tm).any():
+            continue
+        if t.r0_points is not None and len(t.r0_points) and "r0" in arr and "t_edge_s" in t.r0_points.columns:
+            p = t.r0_points.copy()
+            te = p["t_edge_s"].to_numpy(float)
+            ok = np.isfinite(Tm)
+            Tp = np.interp(te, time[ok], Tm[ok])
+            if np.nanmax(np.abs(Tp - t.temperature_C)) > min_spread_K:
+                ea = arr["r0"].ea_J_per_mol
+                raw = p["r0_ohm_raw"].to_numpy(float) if "r0_ohm_raw" in p.columns else p["r0_ohm"].to_numpy(float)
+                p["r0_ohm_raw"] = raw
+                p["temperature_C"] = Tp
+                p["r0_ohm"] = raw * arrhenius_factor(t.temperature_C, ea) / arrhenius_factor(Tp, ea)
+                t.r0_points = p
+                changed = True
+        f = t.rc_fits
+        if f is not None and len(f) and "step" in f.columns:
+            f = f.copy()
+            st = t.steps.set_index("step")
+            Tp = []
+            for k in f["step"].astype(int):
+                a, b = int(st.loc[k, "start_row"]), int(st.loc[k, "stop_row"])
+                Tp.append(float(np.nanmean(Tm[a:b])) if np.isfinite(Tm[a:b]).any() else t.temperature_C)
+            Tp = np.asarray(Tp)
+            if np.nanmax(np.abs(Tp - t.temperature_C)) <= min_spread_K:
+                continue
+            f["temperature_C"] = Tp
+            for k in range(1, n_rc + 1):
+                e = f"r{k}"
+                if e not in arr or f"{e}_ohm" not in f.columns:
+                    continue
+                g = arrhenius_factor(t.temperature_C, arr[e].ea_J_per_mol) / arrhenius_factor(Tp, arr[e].ea_J_per_mol)
+                raw = f[f"{e}_ohm_raw"].to_numpy(float) if f"{e}_ohm_raw" in f.columns else f[f"{e}_ohm"].to_numpy(float)
+                f[f"{e}_ohm_raw"] = raw
+                f[f"{e}_ohm"] = raw * g
+                if f"{e}_stderr_ohm" in f.columns:
+                    f[f"{e}_stderr_ohm"] = f[f"{e}_stderr_ohm"].to_numpy(float) * g
+                if f"c{k}_F" in f.columns and f"tau{k}_s" in f.columns:
+                    f[f"c{k}_F"] = f[f"tau{k}_s"] / f[f"{e}_ohm"]
+            t.rc_fits = f
+            changed = True
+    return changed
 
 
 def _fit_thermal(tests, heat_fn=None) -> ThermalFit:

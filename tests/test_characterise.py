@@ -1,0 +1,239 @@
+"""Characterisation accuracy on data generated from a known 2-RC cell.
+
+The cell (``synthetic.reference_cell("nmc")``: SOC- and T-dependent tables,
+Arrhenius R0/R1/R2, hysteresis, thermal) is run through the paper's pulse/rest
+test and through HPPC at 0, 25 and 40 degC with cycler-like logging, noise and
+quantisation, WRITTEN as real Arbin CSV exports (Maccor for one test) and
+characterised from the files.  Recovered vs true:
+
+capacity 0.5 %, OCV 2 mV above SOC 0.25, R0 3 %, R1 and tau1
+10 %, R2 and tau2 25 %, Ea 10 %.
+"""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from cyclerkit import synthetic as syn
+from cyclerkit.characterise import characterise
+from cyclerkit.ecm import CellModel
+from cyclerkit.errors import DataError
+from cyclerkit.parsers.writers import write_arbin_csv, write_maccor_txt
+
+TEMPS = (0.0, 25.0, 40.0)
+#: table rows compared: away from the steep OCV ends, where 10 % steps resolve the curve
+MID = (0.15, 0.9)
+#: OCV rows compared: the NMC curve below ~0.2 (exp(-SOC/0.08)) is not resolved by 10 % steps
+#: (PCHIP between points 0.1 apart errs by 5-10 mV there) and a 0.1 % SOC error alone is 5 mV
+OCV_MID = 0.25
+
+
+@pytest.fixture(scope="module")
+def cell():
+    return syn.reference_cell("nmc")
+
+
+def _files(tmp_path_factory, cell, gen, name):
+    d = tmp_path_factory.mktemp(name)
+    paths = []
+    for T in TEMPS:
+        p = d / f"{name}_{T:g}C.csv"
+        write_arbin_csv(gen(cell, T), p)
+        paths.append(str(p))
+    return paths
+
+
+@pytest.fixture(scope="module")
+def paper(tmp_path_factory, cell):
+    return characterise(_files(tmp_path_factory, cell, syn.paper_pulse_rest_test, "paper"))
+
+
+@pytest.fixture(scope="module")
+def hppc(tmp_path_factory, cell):
+    return characterise(_files(tmp_path_factory, cell, syn.hppc_test, "hppc"))
+
+
+def _ocv_tol(T):
+    # SOC is anchored where the OCV reaches the voltage limits, at the steeper end when
+    # both are seen (the reference cell's entropic OCV change, 2.4 mV at SOC 1 at 0 degC,
+    # would shift a top anchor by 0.35 % SOC = 2.6 mV of OCV at mid SOC)
+    return 2e-3
+
+
+def _compare(result, cell, *, ocv_branch="ocv_V"):
+    out = []
+    for t in result.tests:
+        tab = t.table
+        truth = syn.truth_table(cell, t.temperature_C, tab["soc"].to_numpy())
+        m = (tab["soc"] >= MID[0]) & (tab["soc"] <= MID[1]) & ~tab["extrapolated"]
+        out.append((t, tab[m].reset_index(drop=True), truth[m.to_numpy()].reset_index(drop=True)))
+    return out
+
+
+def _rel(a, b):
+    return np.abs(np.asarray(a, float) / np.asarray(b, float) - 1)
+
+
+@pytest.mark.slow
+def test_paper_test_recovers_the_cell(paper, cell):
+    r = paper
+    assert [round(t) for t in r.temperatures_C] == [1, 25, 40]       # measured surface temperature
+    assert r.capacity_Ah == pytest.approx(cell.capacity_Ah, rel=0.005)
+    for t, tab, tru in _compare(r, cell):
+        assert len(tab) >= 12, t.label
+        assert t.protocol.kind == "pulse_rest" and t.protocol.directions == "both"
+        # both branches measured in the paper test: compare each and the mean
+        o = (tab["soc"] >= OCV_MID).to_numpy()
+        for c in ("ocv_V", "ocv_charge_V", "ocv_discharge_V"):
+            err = np.abs(tab[c] - tru[c])[o]
+            assert err.max() < _ocv_tol(t.temperature_C), (t.label, c, err.max())
+        assert np.median(tab["hysteresis_mV"] - tru["hysteresis_V"] * 1e3) == pytest.approx(0, abs=1.0)
+        assert _rel(tab["r0_ohm"], tru["r0_ohm"]).max() < 0.03, t.label
+        assert _rel(tab["r1_ohm"], tru["r1_ohm"]).max() < 0.10, t.label
+        assert _rel(tab["tau1_s"], tru["tau1_s"]).max() < 0.10, t.label
+        assert _rel(tab["r2_ohm"], tru["r2_ohm"]).max() < 0.25, t.label
+        assert _rel(tab["tau2_s"], tru["tau2_s"]).max() < 0.25, t.label
+        assert (tab["at_bound"] == "").all()
+        assert (tab["fit_rmse_mV"] < 1.0).all()                 # 0.3 mV noise + 0.1 mV ADC
+        np.testing.assert_allclose(tab["c1_F"], tab["tau1_s"] / tab["r1_ohm"])
+    for e in ("r0", "r1", "r2"):
+        fit = r.activation_energy(e)
+        assert fit.ea_J_per_mol == pytest.approx(cell.ea_J_per_mol[e], rel=0.10), e
+        assert 0 < fit.ea_stderr_J_per_mol < 0.05 * fit.ea_J_per_mol
+    # thermal from the measured surface temperature
+    assert r.thermal.identifiable
+    assert r.thermal.heat_capacity_J_per_K == pytest.approx(cell.heat_capacity_J_per_K, rel=0.15)
+    assert r.thermal.thermal_resistance_K_per_W == pytest.approx(cell.thermal_resistance_K_per_W, rel=0.15)
+    # validation: the fitted model on the whole measured current of each file
+    assert len(r.validation) == 3
+    assert (r.validation["rmse_mV"] < 12).all(), r.validation
+    # bandwidth (threshold 0.1) measured on the 1 h rests agrees with the fitted model's
+    for t, tab, _ in _compare(r, cell):
+        ok = np.isfinite(tab["bandwidth_Hz"])
+        assert ok.sum() >= 8
+        assert np.median(_rel(tab["bandwidth_Hz"][ok], tab["bandwidth_model_Hz"][ok])) < 0.25
+
+
+@pytest.mark.slow
+def test_hppc_recovers_the_cell(hppc, cell):
+    r = hppc
+    assert r.capacity_Ah == pytest.approx(cell.capacity_Ah, rel=0.005)
+    for t, tab, tru in _compare(r, cell):
+        assert t.protocol.kind == "hppc"
+        # HPPC's long rests follow discharges only: the discharge branch is measured,
+        # the charge branch is derived (flagged) and no hysteresis is claimed
+        # HPPC has no charge-branch rest below full, so the top anchor (a charge-branch
+        # point) cannot be moved to the mean curve: SOC 1 is uncertain by half the
+        # hysteresis (2 mV / 0.7 V per SOC = 0.3 % SOC), hence 3 mV here
+        o = (tab["soc"] >= OCV_MID).to_numpy()
+        err = np.abs(tab["ocv_discharge_V"] - tru["ocv_discharge_V"])[o]
+        assert err.max() < 3e-3, (t.label, err.max())
+        assert (tab["ocv_branch_derived"] == "charge").all()
+        assert tab["hysteresis_mV"].isna().all()
+        assert _rel(tab["r0_ohm"], tru["r0_ohm"]).max() < 0.03, t.label
+        assert _rel(tab["r1_ohm"], tru["r1_ohm"]).max() < 0.10, t.label
+        assert _rel(tab["tau1_s"], tru["tau1_s"]).max() < 0.10, t.label
+        assert _rel(tab["r2_ohm"], tru["r2_ohm"]).max() < 0.25, t.label
+        assert _rel(tab["tau2_s"], tru["tau2_s"]).max() < 0.25, t.label
+        # the 40 s rests after the 10 s pulses cannot resolve tau2: those fits hit bounds,
+        # are left out of the table, and say so
+        assert any("at a bound" in f for f in t.flags)
+        pulses = r.pulses(t.temperature_C)
+        assert set(pulses["method"]) >= {"lmfit"}
+    for e in ("r0", "r1", "r2"):
+        assert r.activation_energy(e).ea_J_per_mol == pytest.approx(cell.ea_J_per_mol[e], rel=0.10), e
+    assert (r.validation["rmse_mV"] < 12).all(), r.validation
+
+
+def test_single_temperature_outputs_and_schema(tmp_path, cell):
+    df = syn.paper_pulse_rest_test(cell, 25.0)
+    path = tmp_path / "cell_25C.txt"
+    write_maccor_txt(df, path)                     # magnitudes + C/D/R state column
+    r = characterise([str(path)], temperatures_C=[25.0])
+    assert r.tests[0].temperature_source == "given"
+    assert r.arrhenius == {}
+    with pytest.raises(DataError, match="two or more temperatures"):
+        r.activation_energy("r0")
+    with pytest.raises(DataError, match="two or more temperatures"):
+        characterise([str(path)], temperatures_C=[25.0], require_arrhenius=True, validate=False)
+    tab = r.table()
+    truth = syn.truth_table(cell, 25.0, tab["soc"].to_numpy())
+    m = ((tab["soc"] >= 0.15) & (tab["soc"] <= 0.9)).to_numpy()
+    assert _rel(tab["r0_ohm"][m], truth["r0_ohm"][m]).max() < 0.03
+    # outputs
+    written = r.write(tmp_path / "out")
+    names = {p.name for p in written}
+    assert {"parameters.json", "table_25C.csv", "pulses_25C.csv", "summary.txt", "pybamm_parameters.json",
+            "pybamm_r0.csv", "ocv.png", "resistance.png", "validation_25C.png", "spectra.png"} <= names
+    params = json.loads((tmp_path / "out" / "parameters.json").read_text())
+    assert set(params) == {"capacity_Ah", "coulombic_efficiency", "n_rc", "tables", "thermal",
+                           "voltage_limits_V", "validation", "source_files"}     # no arrhenius at one T
+    t0 = params["tables"][0]
+    assert set(t0) == {"temperature_C", "soc", "ocv_V", "ocv_charge_V", "ocv_discharge_V", "r0_ohm", "r1_ohm",
+                       "c1_F", "tau1_s", "r2_ohm", "c2_F", "tau2_s", "fit_rmse_mV", "bandwidth_Hz"}
+    assert len({len(v) for k, v in t0.items() if k != "temperature_C"}) == 1
+    assert params["validation"][0]["rmse_mV"] < 12
+    # the ECM reads it back and reproduces the table
+    model = CellModel.from_parameters(tmp_path / "out" / "parameters.json")
+    look = model.lookup(0.5, 25.0)
+    j = int(np.argmin(np.abs(tab["soc"] - 0.5)))
+    assert float(look["r0_ohm"]) == pytest.approx(tab["r0_ohm"][j], rel=1e-6)
+    assert float(look["tau1_s"]) == pytest.approx(tab["tau1_s"][j], rel=1e-6)
+    csv = pd.read_csv(tmp_path / "out" / "table_25C.csv")
+    assert {"at_bound", "extrapolated", "n_r0", "fit_rmse_mV", "hysteresis_mV"} <= set(csv.columns)
+    assert "Arrhenius: not fitted" in r.summary()
+
+
+def test_files_at_one_temperature_are_one_test(cell):
+    df = syn.paper_pulse_rest_test(cell, 25.0)
+    cut = int(np.nonzero(df["step_id"].to_numpy() == 6)[0][0])          # start of the charge-up pass
+    a, b = df.iloc[:cut].copy(), df.iloc[cut:].copy()
+    b["test_time_second"] -= b["test_time_second"].iloc[0]             # second file restarts its clock
+    for c in ("charging_capacity_ah", "discharging_capacity_ah"):
+        b[c] -= b[c].iloc[0]                                             # ... and its counters
+    whole = characterise([df], validate=False, thermal=False)
+    split = characterise([a, b], validate=False, thermal=False)
+    assert len(split.tests) == 1 and len(split.tests[0].files) == 2
+    assert split.capacity_Ah == pytest.approx(whole.capacity_Ah, rel=1e-3)
+    tw, ts = whole.table(), split.table()
+    np.testing.assert_allclose(ts["ocv_charge_V"], tw["ocv_charge_V"], atol=1e-3)
+    np.testing.assert_allclose(ts["r0_ohm"], tw["r0_ohm"], rtol=0.01)
+
+
+def test_bad_input_messages(cell):
+    # a plain capacity test: no pulses followed by rests -> what is missing is named
+    df = syn.capacity_test(cell, 25.0, recharge=False)
+    with pytest.raises(DataError) as exc:
+        characterise([df], temperatures_C=25.0)
+    assert "rest" in str(exc.value).lower() or "pulse" in str(exc.value).lower()
+    # partial: what could be done, with the problems as flags
+    r = characterise([df], temperatures_C=25.0, partial=True, validate=False)
+    assert r.flags
+    assert np.isfinite(r.capacity_Ah)
+    # no rest at all
+    t = np.arange(0, 3600.0, 1.0)
+    bad = pd.DataFrame({"test_time_second": t, "voltage_volt": 3.9 - 1e-5 * t,
+                        "current_ampere": -np.ones(t.size)})
+    with pytest.raises(DataError):
+        characterise([bad], temperatures_C=25.0, capacity_Ah=3.0)
+    with pytest.raises(DataError, match="one per file"):
+        characterise([df, df], temperatures_C=[25.0, 30.0, 40.0])
+    with pytest.raises(DataError, match="--temperature"):
+        characterise([bad.drop(columns=[]), bad], capacity_Ah=3.0)
+
+
+def test_cli_writes_outputs(tmp_path, cell, capsys):
+    from cyclerkit.cli import main
+    p = tmp_path / "t25.csv"
+    write_arbin_csv(syn.hppc_test(cell, 25.0), p)
+    rc = main(["characterise", str(p), "--out", str(tmp_path / "o"), "--no-plots"])
+    assert rc == 0
+    out = capsys.readouterr().out
+    assert "capacity" in out and "validation" in out
+    assert (tmp_path / "o" / "parameters.json").exists()
+    rc = main(["characterise", str(p), "--require-arrhenius", "--out", str(tmp_path / "o2")])
+    assert rc == 2
+    assert "two or more temperatures" in capsys.readouterr().err
