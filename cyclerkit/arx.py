@@ -225,12 +225,15 @@ def map_arx(a: np.ndarray, b: np.ndarray, dt_s: float) -> tuple[float, np.ndarra
 
 
 def _theta_to_params(theta: np.ndarray, n: int, dt_s: float, mode: str = "diff") -> np.ndarray:
+    if not np.all(np.isfinite(theta)):
+        return np.full(2 * n + 1, np.nan)
     try:
         a, b, _ = _theta_split(theta, n, mode)
     except np.linalg.LinAlgError:
         return np.full(2 * n + 1, np.nan)
     r0, rk, tau, _, _ = map_arx(a, b, dt_s)
-    return np.concatenate(([r0], rk, tau))
+    out = np.concatenate(([r0], rk, tau))
+    return out if len(out) == 2 * n + 1 else np.full(2 * n + 1, np.nan)
 
 
 def identify_arx(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarray, *, n_rc: int = 2,
