@@ -459,6 +459,10 @@ def procedure_from_profile(profile: pd.DataFrame, *, current_column: str = "cell
     to another cell)."""
     if current_column not in profile:
         raise DataError(f"profile has no column {current_column!r} (columns: {', '.join(profile.columns)})")
+    missing = [c for c in ("time_s", "duration_s", "speed_start_m_s", "speed_end_m_s") if c not in profile]
+    if missing:
+        raise DataError(f"profile lacks {', '.join(missing)}: the phases need the speed trace "
+                        "(write the profile with cyclerkit simulate)")
     if thresholds.difference != "forward":
         raise ConfigError("procedure synthesis needs per-interval phases (difference='forward')")
     t, v = trace_from_profile(profile)

@@ -170,3 +170,10 @@ def test_discharge_only_profile_writes_valid_json(tmp_path):
     doc = json.loads(proc.write(tmp_path / "p.json").read_text())
     assert doc["matching"]["within_tolerance"] is True
     assert sum(s["duration_s"] for s in doc["steps"] if s["mode"] == "rest") == 100
+
+
+def test_profile_without_speed_is_a_clear_error(udds_profile):
+    with pytest.raises(DataError, match="speed_start_m_s"):
+        procedure_from_profile(udds_profile.drop(columns=["speed_start_m_s"]))
+    with pytest.raises(DataError, match="no column 'x_A'"):
+        procedure_from_profile(udds_profile, current_column="x_A")
