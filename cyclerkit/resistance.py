@@ -93,8 +93,9 @@ def r0_points(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, *,
         ``current_A`` (median of the loaded step), ``t_edge_s``,
         ``pulse_duration_s``, ``kind`` (of the loaded step), ``flag``
         (``'long_sample_delay'`` when the edge was sampled more than 5 x later
-        than the file's median edge: that value includes RC relaxation and
-        should not be averaged into R0; else ``''``).
+        than the file's median edge: that value includes RC relaxation, so
+        ``r0_ohm`` / ``r0_fit_ohm`` are NaN there and the value is kept in
+        ``r0_delayed_ohm``; else ``''``).
 
     Raises
     ------
@@ -175,5 +176,9 @@ def r0_points(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, *,
     out = pd.DataFrame(rows)
     # an edge sampled much later than the file's typical edge includes RC relaxation, not just R0
     typical = float(np.median(out["sample_delay_s"]))
-    out["flag"] = np.where(out["sample_delay_s"] > max(5.0 * typical, typical + 1.0), "long_sample_delay", "")
+    late = out["sample_delay_s"].to_numpy() > max(5.0 * typical, typical + 1.0)
+    out["flag"] = np.where(late, "long_sample_delay", "")
+    # such a value is not R0: keep it visible but out of r0_ohm so that no table averages it
+    out["r0_delayed_ohm"] = np.where(late, out["r0_ohm"], np.nan)
+    out.loc[late, ["r0_ohm", "r0_fit_ohm"]] = np.nan
     return out

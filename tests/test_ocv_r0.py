@@ -148,7 +148,9 @@ def test_real_r0_anchors():
     assert len(mid) >= 3
     assert 1.5e-3 <= mid["r0_ohm"].median() <= 1.7e-3
     # CC steps followed by the 60 s-logged 1 h rests are flagged: their "R0" includes relaxation
-    assert (r.loc[r["sample_delay_s"] > 30, "flag"] == "long_sample_delay").all()
+    late = r["sample_delay_s"] > 30
+    assert late.sum() >= 9 and (r.loc[late, "flag"] == "long_sample_delay").all()
+    assert r.loc[late, "r0_ohm"].isna().all() and (r.loc[late, "r0_delayed_ohm"] > 2e-3).all()
     # Panasonic 18650PF 25 degC: 1C (2.9 A) 10 s pulse at ~50 % SOC, R0 ~ 20.7 mOhm
     dfp, _ = cyclerkit.read(shared_file("real_pulse_data", "panasonic_18650pf_kollmeyer_hppc",
                                         "Panasonic 18650PF Data", "25degC", "5 pulse disch",
