@@ -1171,13 +1171,19 @@ def _driven_loop(model: CellModel, dt: np.ndarray, target: np.ndarray, *, voltag
         # predictor: current ~ P / OCV(soc0) makes the first pass's SOC
         # trajectory close, so 2-3 passes reach the tolerances
         p0 = model.lookup(soc0, T0)
-        guess = np.clip(target[:-1] / float(p0["ocv_V"]), i_lo, i_hi)
+        e0, r00 = float(p0["ocv_V"]), float(p0["r0_ohm"])
+        disc = np.maximum(e0 * e0 + 4.0 * r00 * target[:-1], 0.0)
+        guess = np.clip(2.0 * target[:-1] / (e0 + np.sqrt(disc)), i_lo, i_hi)
         eff = np.where(guess > 0, eta, 1.0)
         soc_traj[1:] += np.cumsum(eff * guess * dt) / q
         if thermal_on:
-            r_dc = float(p0["r0_ohm"]) + sum(float(p0[f"r{k + 1}_ohm"]) for k in range(nrc))
-            temp_traj = _ltv_response(dt / (rt * model.heat_capacity_J_per_K),
-                                      ta[:-1] + rt * guess * guess * r_dc, float(T0))
+            # heat of the guessed current with the RC pairs low-pass filtering it
+            heat0 = guess * guess * r00
+            for k in range(1, nrc + 1):
+                rk0, tk0 = float(p0[f"r{k}_ohm"]), float(p0[f"tau{k}_s"])
+                vk0 = _ltv_response(dt / tk0, rk0 * guess, 0.0)[:-1]
+                heat0 += vk0 * vk0 / rk0
+            temp_traj = _ltv_response(dt / (rt * model.heat_capacity_J_per_K), ta[:-1] + rt * heat0, float(T0))
     # first-order correction of R for the actual (vs predicted) temperature
     t_corr = thermal_on and model._t_dependent
     it = 0
@@ -1203,7 +1209,9 @@ def _driven_loop(model: CellModel, dt: np.ndarray, target: np.ndarray, *, voltag
         slope = (ocv_b - ocv_a) * inv_ds[None, :]
         r0_l = R[0].tolist()
         rk_l = R[1:].T.tolist()
-        ak_l = np.exp(-dt_full[:, None] / tau.T).tolist() if nrc else [[]] * n
+        a_k = np.exp(-dt_full[:, None] / tau.T) if nrc else np.empty((n, 0))
+        ak_l = a_k.tolist()
+        bk_l = (1.0 - a_k).tolist()
         sg_l = s_lo.tolist()
         mean_l = ocv_a[0].tolist()
         up_l = (ocv_a[1] - ocv_a[0]).tolist()
@@ -1237,8 +1245,7 @@ def _driven_loop(model: CellModel, dt: np.ndarray, target: np.ndarray, *, voltag
             e = mean_l[k] + mean_s[k] * ds
             if use_h:
                 e += h * (up_l[k] + up_s[k] * ds) if h > 0.0 else h * (dn_l[k] + dn_s[k] * ds)
-            for v in vk:
-                e -= v
+            e -= sum(vk)
             x = target_l[k]
             if voltage_mode:
                 i = (x - e) / r0
@@ -1256,21 +1263,19 @@ def _driven_loop(model: CellModel, dt: np.ndarray, target: np.ndarray, *, voltag
             elif i < i_lo:
                 i = i_lo
                 fc[k] = True
+            v_t = e + i * r0
             if not voltage_mode:
-                lo = (vmin - e) / r0
-                hi = (vmax - e) / r0
-                if lo > 0.0:
-                    lo = 0.0
-                if hi < 0.0:
-                    hi = 0.0
-                if i < lo:
-                    i = lo
+                # never reverse the current to respect a limit: clip to 0 at most
+                if v_t < vmin and i < 0.0:
+                    i = (vmin - e) / r0 if e > vmin else 0.0
+                    v_t = e + i * r0
                     fv[k] = True
-                elif i > hi:
-                    i = hi
+                elif v_t > vmax and i > 0.0:
+                    i = (vmax - e) / r0 if e < vmax else 0.0
+                    v_t = e + i * r0
                     fv[k] = True
             cur[k] = i
-            volt[k] = e + i * r0
+            volt[k] = v_t
             soc_o[k] = s
             temp_o[k] = T
             h_o[k] = h
@@ -1278,11 +1283,11 @@ def _driven_loop(model: CellModel, dt: np.ndarray, target: np.ndarray, *, voltag
             d = dt_l[k]
             heat = i * i * r0
             ak = ak_l[k]
+            bk = bk_l[k]
             new = []
-            for m in range(nrc):
-                v = vk[m]
-                heat += v * v / rk[m]
-                new.append(v * ak[m] - rk[m] * (1.0 - ak[m]) * i)
+            for v, r, a, b in zip(vk, rk, ak, bk):
+                heat += v * v / r
+                new.append(v * a - r * b * i)
             vk = new
             if i > 0.0:
                 dq = eta * i * d
