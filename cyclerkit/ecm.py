@@ -1351,8 +1351,9 @@ def simulate_power(model: CellModel, time_s, power_W, *, n_series: int = 1, n_pa
     voltage.
 
     The loop is sequential on plain floats: parameters are looked up
-    vectorised along a predicted SOC/temperature trajectory (predictor:
-    ``I ~ P/OCV``), and inside the loop the OCV is evaluated exactly at the
+    vectorised along a predicted SOC/temperature trajectory (predictor: the
+    R0 root at the initial state, with the RC pairs low-pass filtering the
+    heat), and inside the loop the OCV is evaluated exactly at the
     actual SOC (it is piecewise linear in SOC, so the bracket value and
     slope are carried) and the resistances are corrected to first order for
     the actual temperature.  The lookup is repeated on the new trajectory
