@@ -213,3 +213,25 @@ def test_three_temperature_paper_test_is_fast():
         rows = df.index[df["step_count"] == k]
         jumps.append(df.loc[rows[0] - 1, "voltage_volt"] - df.loc[rows[0], "voltage_volt"])
     assert jumps[0] > jumps[1] > jumps[2] > 0
+
+
+def test_edge_voltage_jump_gives_true_r0(nmc):
+    """The logged data carry the truth: dV/dI at each discharge edge (first
+    record 0.1 s after it) is R0 plus 0.1 s of RC response."""
+    run = sy.paper_pulse_rest_test(nmc, 25.0, logging=sy.LoggingConfig.noiseless(), return_run=True,
+                                   both_directions=False)
+    df = run.frame()
+    rec = run.true_record()
+    sc = df["step_count"].to_numpy()
+    starts = np.flatnonzero(np.diff(sc) != 0) + 1
+    checked = 0
+    for k in starts:
+        if df["step_id"].iloc[k] != 4:
+            continue
+        dv = df["voltage_volt"].iloc[k] - df["voltage_volt"].iloc[k - 1]
+        di = df["current_ampere"].iloc[k] - df["current_ampere"].iloc[k - 1]
+        p = nmc.lookup(rec["soc"].iloc[k - 1], 25.0)
+        fast = sum(float(p[f"r{j}_ohm"]) * (1 - math.exp(-0.1 / float(p[f"tau{j}_s"]))) for j in (1, 2))
+        assert dv / di == pytest.approx(float(p["r0_ohm"]) + fast, rel=2e-3)
+        checked += 1
+    assert checked >= 9
