@@ -278,9 +278,6 @@ def test_naive_wall_clock_across_dst_fall_back(tmp_path):
     np.testing.assert_allclose(df["unix_time_second"], t0.timestamp() + np.array([0, 3600, 7200, 10800.0]))
 
 
-@pytest.mark.xfail(strict=True, reason="a test whose first naive timestamp falls in the repeated hour of a DST "
-                   "fall-back (Europe/Berlin 2024-10-27 02:30) gets unix_time_second all NaN and start_time_utc None "
-                   "(_record.to_unix uses ambiguous='NaT'); the warning says 'disagree by nan s'")
 def test_naive_wall_clock_starting_in_ambiguous_hour(tmp_path):
     p = _arbin_with_stamps(tmp_path / "amb.csv", ["10/27/2024 02:30:00.000", "10/27/2024 02:30:10.000",
                                                   "10/27/2024 02:30:20.000"], [0.0, 10.0, 20.0])

@@ -251,9 +251,6 @@ def test_regular_export_with_a_broken_record_row_joins_on_datapoint(tmp_path):
         assert row["step_id"] == r["step_index"] and row["cycle_count"] == r["cycle"]
 
 
-@pytest.mark.xfail(reason="framework: schema.add_step_count always rebuilds step_count from step_id changes, so "
-                          "two executions in a row of the same program step (Step Index 2, Step Number 2 and 3) "
-                          "merge; Neware's running 'Step Number' should be kept as step_count", strict=False)
 def test_step_number_kept_as_step_count_in_a_one_step_loop(tmp_path):
     rows = [",".join(HEADER)]
     for k, (sidx, snum) in enumerate([(1, 1), (2, 2), (2, 2), (2, 3), (2, 3)]):

@@ -113,7 +113,17 @@ def zone(tz: str) -> ZoneInfo:
 
 def to_unix(naive: pd.DatetimeIndex, tz: str) -> np.ndarray:
     """Unix seconds from naive wall-clock timestamps interpreted in *tz*."""
-    idx = naive.tz_localize(zone(tz), ambiguous="NaT", nonexistent="shift_forward").as_unit("ns")
+    z = zone(tz)
+    try:
+        idx = naive.tz_localize(z, ambiguous="raise", nonexistent="shift_forward")
+    except Exception:  # pytz/pandas AmbiguousTimeError: a fall-back hour
+        try:
+            # a monotonic sequence through the repeated hour can be resolved
+            idx = naive.tz_localize(z, ambiguous="infer", nonexistent="shift_forward")
+        except Exception:
+            # isolated stamps in the repeated hour: take the first occurrence (summer time)
+            idx = naive.tz_localize(z, ambiguous=np.ones(len(naive), dtype=bool), nonexistent="shift_forward")
+    idx = idx.as_unit("ns")
     ns = idx.asi8.astype("float64")
     ns[idx.isna()] = np.nan
     return ns / 1e9
@@ -359,7 +369,11 @@ def build_record(cols: dict[str, SourceColumn], layout: Layout, meta: RecordMeta
             if np.isnan(v).any():
                 v = pd.Series(v).ffill().bfill().fillna(0).to_numpy()
             arrays[c] = v.astype("int64")
-    if "step_count" not in arrays:
+    if "step_count" in arrays:
+        # a vendor running step counter (Neware 'Step Number'): renumber from 1
+        # on its changes, so two executions of one program step stay apart
+        arrays["step_count"] = step_count_from(arrays["step_count"])
+    else:
         key = arrays.get("step_id")
         if key is None and "step_type" in arrays:
             key = np.asarray(arrays["step_type"].codes)

@@ -68,6 +68,7 @@ _RECORD_COLUMNS = (
     Column("record_index", (r"Data ?Point", r"Record ?(?:ID|Index)", r"数据序号"), kind="int"),
     Column("cycle_count", (r"Cycle ?(?:Index|ID)", r"循环号"), kind="int"),
     Column("step_id", (r"Step ?(?:Index|ID)", r"Steps", r"工步号"), kind="int"),
+    Column("step_count", (r"Step ?Number",), kind="int"),
     Column("step_time_second", (with_unit(r"(?:Step )?Time", unit_required=True),), "time"),
     Column("step_time_second", (r"Step ?Time", r"Time", r"时间"), kind="duration"),
     Column("step_cumulative_capacity_ah", (with_unit("Capacity"), with_unit("容量")), "capacity", unit="Ah"),
