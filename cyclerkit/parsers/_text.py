@@ -288,6 +288,9 @@ def read_delimited(path: str | Path, layout: Layout, *, tz: str = "UTC", head: H
         local = pd.DatetimeIndex([pd.Timestamp(meta.extra["start_time_local"])])
         meta.start_time_utc = _dt.datetime.fromtimestamp(float(to_unix(local, tz)[0]), tz=_dt.timezone.utc)
         meta.timezone = tz
+        if "unix_time_second" not in df.columns:
+            df.insert(3, "unix_time_second", meta.start_time_utc.timestamp() + df["test_time_second"].to_numpy())
+            meta.conversions.append(f"unix_time_second = preamble start time ({tz}) + test time")
     if dropped and any("truncated" in d for d in dropped):
         meta.extra["truncated"] = True
     return df, meta
