@@ -169,6 +169,11 @@ class CellModel:
     hysteresis_soc_scale : float
         Charge throughput (fraction of capacity) over which the hysteresis
         state switches branch (e-folding); 0 = instant switch.
+    name : str
+        Free label.
+    notes : list of str
+        What :meth:`from_parameters` had to repair (e.g. non-positive fitted
+        values treated as not measurable).
 
     NaN table entries are filled along SOC at construction, and the lookup
     tables are precomputed then: treat an instance as immutable and derive
@@ -193,6 +198,7 @@ class CellModel:
     v_max_V: float | None = None
     hysteresis_soc_scale: float = 0.01
     name: str = ""
+    notes: list = field(default_factory=list)
 
     # ------------------------------------------------------------------ init
     def __post_init__(self) -> None:
@@ -631,6 +637,7 @@ def _model_from_dict(d: Mapping[str, Any], where: str) -> CellModel:
         return a
 
     parsed = []
+    notes: list[str] = []
     for ti, tab in enumerate(tables):
         ctx = f"tables[{ti}]"
         T = float(need(tab, "temperature_C", ctx))
@@ -665,6 +672,14 @@ def _model_from_dict(d: Mapping[str, Any], where: str) -> CellModel:
             elif c is not None:
                 tau = np.where(np.isfinite(tau), tau, r * c)
             cols[f"r{k}_ohm"], cols[f"tau{k}_s"] = r, tau
+        # a non-positive resistance or time constant is a failed fit, not a
+        # value: treat it as not measurable (filled along SOC) and say so
+        for key in ["r0_ohm"] + [f"{p}{k}_{u}" for k in range(1, n_rc + 1) for p, u in (("r", "ohm"), ("tau", "s"))]:
+            a = cols[key]
+            bad = np.isfinite(a) & (a <= 0)
+            if bad.any():
+                notes.append(f"{ctx} {key}: {int(bad.sum())} non-positive value(s) treated as not measurable")
+                cols[key] = np.where(bad, np.nan, a)
         # sort by SOC, average duplicates
         order = np.argsort(soc, kind="stable")
         soc = soc[order]
@@ -735,7 +750,7 @@ def _model_from_dict(d: Mapping[str, Any], where: str) -> CellModel:
             v_min_V=None if limits[0] is None else float(limits[0]),
             v_max_V=None if limits[1] is None else float(limits[1]),
             hysteresis_soc_scale=float(hyst.get("soc_scale", 0.01)),
-            name=str(d.get("name", "")), **kw)
+            name=str(d.get("name", "")), notes=notes, **kw)
     except ConfigError as exc:
         raise ConfigError(f"{where}: {exc}") from None
 
