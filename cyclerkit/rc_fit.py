@@ -50,6 +50,10 @@ from .errors import DataError
 
 _LOAD = ("cc_charge", "cc_discharge", "pulse_charge", "pulse_discharge")
 
+#: MINPACK tolerances: the start is already near the optimum (variable projection), so a
+#: relative change of 1e-6 in the sum of squares / parameters is converged for 4 significant digits.
+_LEASTSQ_OPTS = {"ftol": 1e-6, "xtol": 1e-6}
+
 #: Closeness to a bound (x10 in log for tau) that counts as "at a bound" (see :func:`_at_bound`).
 BOUND_TOL = 2e-3
 
@@ -164,29 +168,34 @@ def _relax_model(t: np.ndarray, ocv: float, r: np.ndarray, tau: np.ndarray, curr
 
 def _linear_grid_start(t: np.ndarray, v: np.ndarray, n_rc: int, tau_min: float, tau_max: float,
                        current_A: float, pulse_s: float, n_grid: int = 14):
-    """Best (ocv, R, tau) over a log grid of time constants by linear least squares."""
+    """Best (ocv, R, tau) over a log grid of time constants by linear least squares.
+
+    All combinations are solved at once from the Gram matrix of the basis
+    ``[1, exp(-t / tau_j)]`` (normal equations, batched small solves)."""
     grid = np.geomspace(tau_min, tau_max, n_grid)
-    E = np.exp(-t[:, None] / grid[None, :])
-    best = None
-    ones = np.ones((len(t), 1))
-    for combo in itertools.combinations(range(n_grid), n_rc):
-        A = np.hstack((ones, E[:, combo]))
-        coef, *_ = np.linalg.lstsq(A, v, rcond=None)
-        amp = coef[1:]
-        taus = grid[list(combo)]
-        r = amp / (current_A * _gain(taus, pulse_s))
-        if np.any(r <= 0):
-            continue
-        sse = float(np.sum((A @ coef - v) ** 2))
-        if best is None or sse < best[0]:
-            best = (sse, float(coef[0]), r, taus)
-    if best is None:
+    A = np.hstack((np.ones((len(t), 1)), np.exp(-t[:, None] / grid[None, :])))
+    G = A.T @ A
+    g = A.T @ v
+    combos = np.array(list(itertools.combinations(range(1, n_grid + 1), n_rc)))
+    cols = np.hstack((np.zeros((len(combos), 1), dtype=int), combos))
+    Gs = G[cols[:, :, None], cols[:, None, :]]
+    gs = g[cols]
+    try:
+        coef = np.linalg.solve(Gs + 1e-14 * np.trace(G) * np.eye(n_rc + 1)[None], gs[..., None])[..., 0]
+    except np.linalg.LinAlgError:
+        coef = np.full(gs.shape, np.nan)
+    sse = float(v @ v) - np.einsum("ij,ij->i", coef, gs)
+    taus_all = grid[combos - 1]
+    r_all = coef[:, 1:] / (current_A * _gain(taus_all, pulse_s))
+    good = np.all(r_all > 0, axis=1) & np.all(np.isfinite(coef), axis=1)
+    if not good.any():
         # no physical combination: spread the time constants and give each pair an equal share
         taus = np.geomspace(tau_min * 2, tau_max / 2, n_rc) if n_rc > 1 else np.array([np.sqrt(tau_min * tau_max)])
         span = abs(float(v[0] - v[-1])) or 1e-4
         r = np.full(n_rc, span / max(abs(current_A), 1e-12) / n_rc)
         return float(v[-1]), r, taus
-    return best[1], best[2], best[3]
+    j = int(np.flatnonzero(good)[np.argmin(sse[good])])
+    return float(coef[j, 0]), r_all[j], taus_all[j]
 
 
 def _sse_for(t, v, r, tau, current_A, pulse_s) -> tuple[float, float]:
@@ -208,7 +217,10 @@ def _vp_refine(t: np.ndarray, v: np.ndarray, tau0: np.ndarray, tau_min: float, t
 
     def lin(u):
         A = np.hstack((ones, np.exp(-t[:, None] / np.exp(u)[None, :])))
-        coef, *_ = np.linalg.lstsq(A, v, rcond=None)
+        try:
+            coef = np.linalg.solve(A.T @ A, A.T @ v)
+        except np.linalg.LinAlgError:
+            coef = np.linalg.lstsq(A, v, rcond=None)[0]
         return A, coef
 
     def res(u):
@@ -383,7 +395,7 @@ def fit_relaxation(time_s: np.ndarray, voltage_V: np.ndarray, *, current_A: floa
             r0_, tau0, ocv0 = wr, wt, ocv_w
             start_note = "warm start"
     try:
-        ocv_p, r_p, tau_p = _vp_refine(t, v, tau0, tau_min, tau_max, current_A, pulse_duration_s)
+        ocv_p, r_p, tau_p = _vp_refine(t[g_idx], v[g_idx], tau0, tau_min, tau_max, current_A, pulse_duration_s)
         if np.all(r_p > 0) and np.all(np.isfinite(r_p)):
             ocv0, r0_, tau0 = ocv_p, r_p, np.clip(tau_p, tau_min * (1 + 1e-9), tau_max * (1 - 1e-9))
     except (ValueError, np.linalg.LinAlgError):
@@ -402,7 +414,7 @@ def fit_relaxation(time_s: np.ndarray, voltage_V: np.ndarray, *, current_A: floa
         tau = np.array([pv[f"tau{k + 1}"] for k in range(n_rc)])
         return _relax_model(t, pv["ocv"], r, tau, current_A, pulse_duration_s) - v
 
-    res = lmfit.minimize(resid, params, method="leastsq", nan_policy="omit")
+    res = lmfit.minimize(resid, params, method="leastsq", nan_policy="omit", **_LEASTSQ_OPTS)
     pv = res.params.valuesdict()
     r = np.array([pv[f"r{k + 1}"] for k in range(n_rc)])
     tau = np.array([pv[f"tau{k + 1}"] for k in range(n_rc)])
@@ -603,7 +615,7 @@ def fit_pulse_rest(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndar
             pv["hyst"] * -np.expm1(-np.abs(qq) / pv["hyst_q"]) + \
             _ecm_response(tt, levels, tc, pv["r0"], r, tau)
 
-    res = lmfit.minimize(lambda p: model(p.valuesdict(), td, qd) - vd, params, method="leastsq")
+    res = lmfit.minimize(lambda p: model(p.valuesdict(), td, qd) - vd, params, method="leastsq", **_LEASTSQ_OPTS)
     pv = res.params.valuesdict()
     r = np.array([pv[f"r{k + 1}"] for k in range(n_rc)])
     tau = np.array([pv[f"tau{k + 1}"] for k in range(n_rc)])
