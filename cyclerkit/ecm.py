@@ -1067,8 +1067,8 @@ def simulate(model: CellModel, time_s, current_A, *, soc0: float, temperature0_C
         temp = new
         if done:
             break
-    ocv3 = model._ocv_cols(i_s, w_s, temp, cache=cache)
     del cache
+    ocv3 = model._ocv_cols(i_s, w_s, temp)
     if hysteresis and model.has_hysteresis:
         h = _hysteresis_trajectory(model, cur, dt, eff, float(hysteresis0))
         ocv = _branch_ocv(ocv3, h)
