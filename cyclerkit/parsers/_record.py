@@ -253,7 +253,6 @@ def build_record(cols: dict[str, SourceColumn], layout: Layout, meta: RecordMeta
     """
     path = meta.source_path
     line_of = _line_mapper(first_line, line_numbers)
-    n = len(next(iter(cols.values())).values) if cols else 0
     out: dict[str, object] = {}
 
     missing = [t for t in ("voltage_volt", "current_ampere") if t not in cols]

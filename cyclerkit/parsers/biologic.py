@@ -47,7 +47,6 @@ from __future__ import annotations
 import dataclasses
 import datetime as _dt
 import re
-from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
@@ -79,28 +78,10 @@ _META = {
 _Q = r"(?P<unit>[mµu]?A\.h)"
 _E = r"(?P<unit>[mk]?W\.h)"
 
-@dataclass(frozen=True)
-class _TrailingTabLayout(Layout):
-    """Layout whose header line ends with a delimiter that the data rows lack.
-
-    EC-Lab / BT-Lab write a tab after the last header cell but not after the
-    last value, so the engine would expect one field more than every row has
-    and drop all rows.  The engine scores the very list it later uses as the
-    header, so trailing blank cells are removed from it here (workaround until
-    the text engine reconciles header and row widths itself).
-    """
-
-    def score(self, headers: list[str]) -> float:
-        while headers and not headers[-1]:
-            headers.pop()
-        if headers and _NUMBER.match(headers[0]):
-            return 0.0  # a data row: skip the per-column patterns
-        return super().score(headers)
 
 
-_NUMBER = re.compile(r"[-+]?\d")
 
-BIOLOGIC_MPT = _TrailingTabLayout(
+BIOLOGIC_MPT = Layout(
     name="biologic_mpt", vendor="BioLogic EC-Lab / BT-Lab",
     description="BioLogic EC-Lab / BT-Lab ASCII export (.mpt/.txt with the 'EC-Lab/BT-Lab ASCII FILE' preamble)",
     columns=(

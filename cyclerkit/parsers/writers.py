@@ -11,7 +11,7 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 
 from .._io import atomic_path
-from ..schema import PREFERRED_LABELS, RecordMetadata
+from ..schema import PREFERRED_LABELS
 from .parquet import write_parquet  # noqa: F401  (re-export)
 
 
