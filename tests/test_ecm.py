@@ -423,3 +423,19 @@ def test_impedance_limits_and_corner():
     assert zc == pytest.approx(R0 + one + two)
     dv = step_response(cell, [-1.0, 0.0, 1e5], 0.5, 25.0, current_A=1.0, relative=True)
     np.testing.assert_allclose(dv, [0.0, R0, R0 + R1 + R2])
+
+
+# ---------------------------------------------------------------- properties
+from hypothesis import given, settings, strategies as st  # noqa: E402
+
+
+@settings(max_examples=30, deadline=None)
+@given(r0=st.floats(1e-4, 0.1), r1=st.floats(1e-4, 0.1), r2=st.floats(1e-4, 0.1),
+       tau1=st.floats(0.05, 100.0), tau2=st.floats(100.0, 1e4), i=st.floats(-50.0, 50.0),
+       dt=st.floats(0.01, 20.0))
+def test_step_response_property(r0, r1, r2, tau1, tau2, i, dt):
+    cell = CellModel.constant(1e6, r0_ohm=r0, r_ohm=(r1, r2), tau_s=(tau1, tau2), ocv_V=3.3)
+    t = np.arange(0.0, 400 * dt, dt)
+    res = simulate(cell, t, np.full(t.size, i), soc0=0.5, thermal=False)
+    want = step_response(cell, t, 0.5, 25.0, i)
+    assert np.max(np.abs(res.voltage_V - want)) <= 1e-12 * max(1.0, abs(i))
