@@ -84,12 +84,12 @@ METHOD.md §2; G. L. Plett, *Battery Management Systems Vol. 1* (2015), ch. 2
 """
 from __future__ import annotations
 
-import bisect
 import json
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import numpy as np
 
@@ -510,7 +510,7 @@ class CellModel:
                  heat_capacity_J_per_K: float | None = None,
                  thermal_resistance_K_per_W: float | None = None,
                  v_min_V: float | None = None, v_max_V: float | None = None,
-                 hysteresis_soc_scale: float = 0.01) -> "CellModel":
+                 hysteresis_soc_scale: float = 0.01) -> CellModel:
         """Model with SOC-independent R/tau at one temperature (``t_ref_C``).
 
         Parameters
@@ -534,7 +534,7 @@ class CellModel:
             ocv = np.full(soc_arr.size, ocv[0])
         if ocv.size != soc_arr.size:
             raise ConfigError(f"ocv_V has {ocv.size} values but soc has {soc_arr.size}")
-        full = lambda v: np.full((1, soc_arr.size), float(v))  # noqa: E731
+        full = lambda v: np.full((1, soc_arr.size), float(v))
         ocv2 = ocv[None, :]
         kw = {}
         if hysteresis_V:
@@ -548,7 +548,7 @@ class CellModel:
                    v_min_V=v_min_V, v_max_V=v_max_V, hysteresis_soc_scale=hysteresis_soc_scale, **kw)
 
     @classmethod
-    def from_parameters(cls, source: str | Path | Mapping[str, Any]) -> "CellModel":
+    def from_parameters(cls, source: str | Path | Mapping[str, Any]) -> CellModel:
         """Build a model from a ``parameters.json`` path or an equivalent dict
         (schema in the module docstring).
 
@@ -1256,7 +1256,7 @@ def _driven_loop(model: CellModel, dt: np.ndarray, target: np.ndarray, *, voltag
             else:
                 r0 = r0_l[k]
                 rk = rk_l[k]
-            ds = (s_min if s < s_min else s_max if s > s_max else s) - sg_l[k]
+            ds = (s_min if s < s_min else s_max if s > s_max else s) - sg_l[k]  # noqa: FURB136 (hot loop)
             e = mean_l[k] + mean_s[k] * ds
             if use_h:
                 e += h * (up_l[k] + up_s[k] * ds) if h > 0.0 else h * (dn_l[k] + dn_s[k] * ds)

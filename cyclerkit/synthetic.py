@@ -32,8 +32,9 @@ interpolation of its tables, evaluated by :meth:`CellModel.lookup`.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
-from typing import Any, Sequence
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 import pandas as pd
@@ -45,8 +46,17 @@ from .schema import canonical_order
 _R_GAS = 8.314462618
 _KELVIN = 273.15
 
-__all__ = ["reference_cell", "truth_table", "LoggingConfig", "paper_pulse_rest_test", "hppc_test",
-           "gitt_test", "capacity_test", "at_temperatures", "CyclerRun"]
+__all__ = [
+    "CyclerRun",
+    "LoggingConfig",
+    "at_temperatures",
+    "capacity_test",
+    "gitt_test",
+    "hppc_test",
+    "paper_pulse_rest_test",
+    "reference_cell",
+    "truth_table",
+]
 
 
 # ---------------------------------------------------------------------------
@@ -232,7 +242,7 @@ class LoggingConfig:
     seed: int | None = 0
 
     @classmethod
-    def noiseless(cls, **kw) -> "LoggingConfig":
+    def noiseless(cls, **kw) -> LoggingConfig:
         """Same sampling, no noise and no quantisation."""
         base = dict(voltage_noise_V=0.0, current_noise_A=0.0, temperature_noise_C=0.0,
                     voltage_resolution_V=0.0, current_resolution_A=0.0, temperature_resolution_C=0.0)

@@ -7,8 +7,16 @@ import math
 import numpy as np
 import pytest
 
-from cyclerkit.ecm import (R_GAS, CellModel, _ltv_response, impedance, simulate, simulate_power,
-                           simulate_voltage, step_response)
+from cyclerkit.ecm import (
+    R_GAS,
+    CellModel,
+    _ltv_response,
+    impedance,
+    simulate,
+    simulate_power,
+    simulate_voltage,
+    step_response,
+)
 from cyclerkit.errors import ConfigError, DataError
 
 R0, R1, R2, TAU1, TAU2 = 0.020, 0.010, 0.015, 20.0, 400.0
@@ -307,7 +315,7 @@ def test_from_parameters_reads_hand_written_dict(tmp_path):
     np.testing.assert_allclose(p10["r0_ohm"], [0.00275, 0.00265])   # null filled along SOC
     np.testing.assert_allclose(m.lookup(0.5, 10.0)["tau2_s"], 0.002 * 300000.0)  # tau = R C
     # between 10 and 40 C: ln R linear in 1/T
-    x = lambda c: 1 / (c + 273.15)  # noqa: E731
+    x = lambda c: 1 / (c + 273.15)
     w = (x(25.0) - x(10.0)) / (x(40.0) - x(10.0))
     want = math.exp(math.log(0.0025) + w * (math.log(0.0010) - math.log(0.0025)))
     assert float(m.lookup(0.5, 25.0)["r0_ohm"]) == pytest.approx(want, rel=1e-12)
@@ -426,7 +434,8 @@ def test_impedance_limits_and_corner():
 
 
 # ---------------------------------------------------------------- properties
-from hypothesis import given, settings, strategies as st  # noqa: E402
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 
 @settings(max_examples=30, deadline=None)

@@ -45,7 +45,7 @@ def test_reference_cells_have_the_specified_magnitudes(nmc):
     assert 0.003 < float(p["hysteresis_V"]) < 0.01
     assert nmc.heat_capacity_J_per_K == pytest.approx(45.0) and nmc.thermal_resistance_K_per_W == 10.0
     # Arrhenius between and beyond the tables
-    x = lambda c: 1 / (c + 273.15)  # noqa: E731
+    x = lambda c: 1 / (c + 273.15)
     for t in (-30.0, 5.0, 37.0, 70.0):
         ratio = float(nmc.lookup(0.5, t)["r0_ohm"]) / float(p["r0_ohm"])
         assert ratio == pytest.approx(math.exp(25e3 / R_GAS * (x(t) - x(25.0))), rel=1e-10)
