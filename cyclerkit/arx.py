@@ -439,13 +439,14 @@ def recursive_least_squares(time_s: np.ndarray, current_A: np.ndarray, voltage_V
 
 
 def fit_all(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, n_rc: int = 2, *,
-            pre_rest_samples: int = 20, ocv_drift: bool = True) -> pd.DataFrame:
+            pre_rest_samples: int = 20, ocv_drift: bool = True, max_samples: int = 2000) -> pd.DataFrame:
     """ARX identification of every analysable pulse/rest, with the same
     parameter columns as :func:`cyclerkit.rc_fit.fit_all` for comparison.
 
     Each window runs from up to ``pre_rest_samples`` samples of the rest
     before the pulse to the end of the rest after it, resampled to the
-    coarser of the pulse's and the rest's median sampling intervals.  ``bic_n*`` and ``n_rc_supported`` are NaN / 0 (no
+    coarser of the pulse's and the rest's median sampling intervals (or
+    coarser still, so that a window has at most ``max_samples`` points).  ``bic_n*`` and ``n_rc_supported`` are NaN / 0 (no
     model comparison here); ``rmse_mV`` is the simulation error.
     """
     from .rc_fit import analysable_rests, relaxation_window
@@ -470,6 +471,9 @@ def fit_all(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, n_rc: int = 
         # interpolates voltage curvature the logger did not see
         dts = steps["dt_median_s"].to_numpy(dtype=float)[[k - 1, k]]
         dt_grid = float(np.nanmax(dts)) if np.isfinite(dts).any() else None
+        if dt_grid is not None:
+            # at most ~max_samples grid points: speed, and more signal per difference
+            dt_grid = max(dt_grid, float(t[b - 1] - t[a]) / max_samples)
         try:
             res = identify_arx(t[a:b], i[a:b], v[a:b], n_rc=n_rc, ocv_drift=ocv_drift, dt_s=dt_grid)
             msg = res.message
