@@ -208,3 +208,18 @@ def test_real_nissan_one_hour_rests():
     assert (long["rmse_mV"] < 1.0).all()
     # 60 s logging cannot resolve a time constant below 3 x 60 s: flagged where the fit wants one
     assert np.allclose(long["dt_s"], 60.0, atol=1.0)
+
+
+def test_three_pairs_with_long_rests():
+    # 4 h rests resolve a third, slow pair (tau3 = 3000 s): BIC picks 3 and the values are close
+    cell = sy.reference_cell("nmc", capacity_Ah=3.0, n_rc=3, thermal=False)
+    df = sy.paper_pulse_rest_test(cell, 25.0, both_directions=False, rest_s=4 * 3600, max_steps=6)
+    s = segment_steps(df)
+    res = fit_all(df, s, soc_trace(df, 3.0, steps=s), n_rc=3)
+    mid = res[res["soc"].between(0.3, 0.95)]
+    assert len(mid) >= 4
+    assert (mid["n_rc_supported"] == 3).all() and mid["success"].all()
+    want = cell.lookup(mid["soc"].to_numpy(), 25.0)
+    assert np.max(np.abs(mid["tau1_s"].to_numpy() / want["tau1_s"] - 1)) < 0.10
+    assert np.max(np.abs(mid["tau3_s"].to_numpy() / want["tau3_s"] - 1)) < 0.5
+    assert {"r3_ohm", "r3_stderr_ohm", "tau3_s", "tau3_stderr_s", "c3_F"} <= set(res.columns)
