@@ -323,3 +323,98 @@ def test_cli_info_never_prints_a_traceback(fuzz_path, data):
         assert_clean_cli_error(rc, err, p)
     else:
         assert "Traceback" not in err
+
+
+# ------------------------------------------------------------------ known values back
+@st.composite
+def maccor_known(draw):
+    """A Maccor MIMS text export of random C/D/R rows whose canonical current is known,
+    written with unsigned, signed or inverted current, in A or mA."""
+    n = draw(st.integers(2, 40))
+    states = draw(st.lists(st.sampled_from("CDR"), min_size=n, max_size=n))
+    mags = draw(st.lists(st.floats(0.001, 50.0, allow_nan=False).map(lambda x: round(x, 6)), min_size=n, max_size=n))
+    style = draw(st.sampled_from(["unsigned", "signed", "inverted", "mixed"]))
+    milli = draw(st.booleans())
+    # rest rows carry a little measured current of either sign (offset noise)
+    noise = draw(st.lists(st.sampled_from([0.0, 1e-4, -1e-4, 2e-3]), min_size=n, max_size=n))
+    true = np.array([m if s == "C" else -m if s == "D" else z for s, m, z in zip(states, mags, noise)])
+    rest = np.array([s == "R" for s in states])
+    if style == "unsigned":  # magnitudes everywhere, as MIMS writes them
+        written = np.abs(true)
+    elif style == "signed":
+        written = true
+    elif style == "inverted":
+        written = -true
+    else:  # some loaded rows signed, some not: the State column must decide
+        flip = np.array(draw(st.lists(st.booleans(), min_size=n, max_size=n)))
+        written = np.where(rest | ~flip, true, np.abs(true))
+    # loaded rows: known from State.  Rest rows: as exported, or negated when the export is
+    # visibly positive on discharge (a negative charge row); otherwise (discharge-only inverted
+    # export, mixed export) the sign of a rest row's offset cannot be known: only |I| is checked.
+    if style == "inverted" and (written[~rest] < 0).any():
+        want_rest = -written
+    elif style in ("inverted", "mixed"):
+        want_rest = None
+    else:
+        want_rest = written
+    want = (true, rest, want_rest)
+    f = 1000.0 if milli else 1.0
+    lines = ["Today's Date 04/04/2016  Date of Test:\t03/31/2016\t Filename:\tx.001 Procedure: P.000\t"
+             "Comment/Barcode: C",
+             "Rec#\tCyc#\tStep\tTest (Sec)\tStep (Sec)\tAmp-hr\tWatt-hr\t" + ("mAmps" if milli else "Amps")
+             + "\tVolts\tState\tES\tDPt Time"]
+    for i, (s, x) in enumerate(zip(states, written)):
+        lines.append(f"{i + 1}\t0\t{'CDR'.index(s) + 1}\t{i * 2.0:.4f}\t0.0000\t0.0\t0.0\t{float(x * f)!r}\t3.7000\t{s}\t0\t"
+                     f"03/31/2016 16:{(2 * i) // 60:02d}:{(2 * i) % 60:02d}")
+    return ("\r\n".join(lines) + "\r\n").encode(), want, style
+
+
+@FAST
+@given(case=maccor_known())
+def test_maccor_current_sign_recovered(fuzz_path, case):
+    data, (true, rest, want_rest), style = case
+    df, meta = check_read(_write(fuzz_path, data))
+    assert meta.format == "maccor_txt"
+    got = df["current_ampere"].to_numpy()
+    np.testing.assert_allclose(got[~rest], true[~rest], rtol=1e-12, atol=0)
+    np.testing.assert_allclose(np.abs(got[rest]), np.abs(true[rest]), rtol=1e-12, atol=0)
+    if want_rest is not None:
+        np.testing.assert_allclose(got[rest], want_rest[rest], rtol=1e-12, atol=0)
+
+
+@st.composite
+def arbin_known(draw):
+    """An Arbin CSV in either header dialect with random units for time, current and voltage."""
+    n = draw(st.integers(2, 30))
+    t = np.cumsum(draw(st.lists(st.integers(1, 600), min_size=n, max_size=n))).astype(float)
+    cur = np.array(draw(st.lists(st.floats(-20, 20, allow_nan=False).map(lambda x: round(x, 4)), min_size=n,
+                                 max_size=n)))
+    volt = np.array(draw(st.lists(st.floats(2.5, 4.4, allow_nan=False).map(lambda x: round(x, 4)), min_size=n,
+                                  max_size=n)))
+    tu, tf = draw(st.sampled_from([("s", 1.0), ("min", 60.0), ("h", 3600.0)]))
+    cu, cf = draw(st.sampled_from([("A", 1.0), ("mA", 1e-3), ("uA", 1e-6)]))
+    vu, vf = draw(st.sampled_from([("V", 1.0), ("mV", 1e-3)]))
+    spaced = draw(st.booleans())
+    sep = " " if spaced else "_"
+    un = (lambda u: f" ({u})") if spaced else (lambda u: f"({u})")
+    header = [f"Data{sep}Point", f"Date{sep}Time", f"Test{sep}Time{un(tu)}", f"Cycle{sep}Index", f"Step{sep}Index",
+              f"Current{un(cu)}", f"Voltage{un(vu)}"]
+    t0 = 1.7e9
+    import datetime as _dt
+    lines = [",".join(header)]
+    for i in range(n):
+        stamp = _dt.datetime.fromtimestamp(t0 + t[i], tz=_dt.timezone.utc).strftime("%m/%d/%Y %H:%M:%S.000")
+        lines.append(f"{i + 1},{stamp},{float(t[i] / tf)!r},1,1,{float(cur[i] / cf)!r},{float(volt[i] / vf)!r}")
+    return ("\n".join(lines) + "\n").encode(), t, cur, volt, t0
+
+
+@FAST
+@given(case=arbin_known())
+def test_arbin_units_recovered(fuzz_path, case):
+    data, t, cur, volt, t0 = case
+    df, meta = check_read(_write(fuzz_path, data))
+    assert meta.format == "arbin_csv"
+    np.testing.assert_allclose(df["test_time_second"], t, rtol=1e-12)
+    np.testing.assert_allclose(df["current_ampere"], cur, rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(df["voltage_volt"], volt, rtol=1e-12)
+    assert abs(meta.start_time_utc.timestamp() - t0) < 1e-3
