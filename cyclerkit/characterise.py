@@ -100,6 +100,7 @@ class TestAnalysis:
     r0_points: pd.DataFrame | None = None
     rc_fits: pd.DataFrame | None = None
     arx_fits: pd.DataFrame | None = None
+    fast_fits: pd.DataFrame | None = None
     spectra: pd.DataFrame | None = None
     table: pd.DataFrame | None = None
     thermal: ThermalFit | None = None
@@ -336,7 +337,7 @@ def points_to_grid(soc, values, grid, *, stderr=None, merge_tol: float = 0.02,
     right = np.full(grid.size, -1)
     if s.size == 0:
         return out, oute, ext, near, left, right
-    half = 0.5 * (np.min(np.diff(grid)) if grid.size > 1 else 0.05)
+    half = 0.5 * (float(np.median(np.diff(grid))) if grid.size > 1 else 0.05)
     for k, g in enumerate(grid):
         near[k] = int(n[np.abs(s - g) <= half + 1e-9].sum())
         if s.size == 1 or g <= s[0] or g >= s[-1]:
@@ -406,6 +407,8 @@ def analyse_soc_dependent(test: TestAnalysis, *, n_rc: int, partial: bool,
     df, steps, s = test.df, test.steps, test.soc
     test.r0_points = _stage(test, "R0 points", partial, resistance.r0_points, df, steps, s)
     test.rc_fits = _stage(test, "RC fits (lmfit)", partial, rc_fit.fit_all, df, steps, s, n_rc=n_rc)
+    if test.rc_fits is not None and n_rc >= 2:
+        test.fast_fits = fast_pair_fits(df, steps, test.rc_fits, n_rc)
     try:
         from . import arx
     except ImportError:  # pragma: no cover - module of another engineer not there yet
@@ -417,6 +420,52 @@ def analyse_soc_dependent(test: TestAnalysis, *, n_rc: int, partial: bool,
     test.spectra = _stage(test, "spectrum", True, _spectrum.step_spectra, df, steps, s,
                           threshold=spectrum_threshold, min_amplitude_V=5 * max(res, 1e-5))
     return test
+
+
+def fast_pair_fits(df: pd.DataFrame, steps: pd.DataFrame, fits: pd.DataFrame, n_rc: int, *,
+                   tau_max_fraction: float = 1.0) -> pd.DataFrame | None:
+    """One-RC refits of the rests too short for the n-RC fit (every tau at the rest/3 ceiling).
+
+    A short rest (HPPC's 40 s after a pulse) sampled at 1 s cannot hold two
+    time constants.  One RC pair fitted to it, with tau allowed up to
+    ``tau_max_fraction`` x the rest (default the whole rest; the n-RC fits
+    use 1/3), still gives the fast pair; :func:`build_table` uses these for
+    pair 1 only where no n-RC fit resolved pair 1, and says so in
+    ``rc_source`` (the time constant is then less certain than the rest/3 rule
+    would accept; its standard error is in the table).
+    """
+    from . import rc_fit
+    if "at_bound" not in fits.columns:
+        return None
+    rows = []
+    pos = {int(st): k for k, st in enumerate(steps["step"].astype(int))}
+    longest = float(np.nanmax(fits["rest_s"].to_numpy(float))) if "rest_s" in fits.columns else np.nan
+    for _, f in fits.iterrows():
+        ab = {x for x in str(f["at_bound"] or "").split(",") if x}
+        if not all(f"tau{k}" in ab for k in range(1, n_rc + 1)):
+            continue
+        rest = float(f.get("rest_s", np.nan))
+        # only rests too SHORT for two pairs (every tau at the rest/3 ceiling)
+        if not np.isfinite(rest) or not all(float(f[f"tau{k}_s"]) >= 0.8 * rest / 3 for k in range(1, n_rc + 1)):
+            continue
+        if np.isfinite(longest) and rest > 0.25 * longest:
+            continue                  # a long rest whose fit failed is not a short-rest case
+        k = pos.get(int(f["step"]))
+        if k is None:
+            continue
+        try:
+            w = rc_fit.relaxation_window(df, steps, k)
+            g = rc_fit.fit_relaxation(w["time_s"], w["voltage_V"], current_A=w["current_A"],
+                                      pulse_duration_s=w["pulse_duration_s"], n_rc=1, dt_s=w["dt_s"],
+                                      t_edge_s=w["t_edge_s"], tau_max_fraction=tau_max_fraction)
+        except (DataError, ValueError):
+            continue
+        se = g.stderr or {}
+        rows.append({"step": int(f["step"]), "soc": float(f["soc"]), "direction": f.get("direction", ""),
+                     "r1_ohm": g.r_ohm[0], "r1_stderr_ohm": se.get("r1", np.nan), "tau1_s": g.tau_s[0],
+                     "tau1_stderr_s": se.get("tau1", np.nan), "rmse_mV": g.rmse_mV,
+                     "at_bound": ",".join(g.at_bound), "rest_s": float(f.get("rest_s", np.nan))})
+    return pd.DataFrame(rows) if rows else None
 
 
 @dataclass
@@ -604,7 +653,18 @@ def build_table(test: TestAnalysis, grid: np.ndarray, n_rc: int, *,
     out["n_r0"] = 0
     r0 = test.r0_points
     if r0 is not None and len(r0):
+        n_all = len(r0)
         r0 = r0[np.isfinite(r0["r0_ohm"]) & (r0["r0_ohm"] > 0)]
+        if "flag" in r0.columns and (r0["flag"].fillna("").astype(str) == "").sum() >= 2:
+            r0 = r0[r0["flag"].fillna("").astype(str) == ""]
+        if len(r0) >= 3:
+            # an edge whose first loaded sample was logged out of step with the current gives
+            # a value far from the rest (LG M50 'off' edges at ~0): keep the plausible band
+            med = float(np.median(r0["r0_ohm"]))
+            r0 = r0[(r0["r0_ohm"] > med / 3) & (r0["r0_ohm"] < med * 3)]
+        if len(r0) < n_all:
+            test.flags.append(f"{test.label}: {n_all - len(r0)} of {n_all} R0 edges left out (non-positive, "
+                              "flagged for a long sample delay, or beyond 3x the median)")
         both_dirs = []
         for d in ("charge", "discharge"):
             sub = r0[r0["direction"] == d]
@@ -632,24 +692,35 @@ def build_table(test: TestAnalysis, grid: np.ndarray, n_rc: int, *,
     out["n_rc_fits"] = 0
     out["n_rc_supported"] = np.nan
     fits = test.rc_fits
+    out["rc_source"] = ""
     if fits is not None and len(fits):
-        f = fits.copy()
-        fin = np.isfinite(f["r1_ohm"].to_numpy(float)) & np.isfinite(f["tau1_s"].to_numpy(float))
-        f = f[fin]
-        ab = f["at_bound"].fillna("").astype(str) if "at_bound" in f.columns else pd.Series([""] * len(f))
-        good = f[ab.to_numpy() == ""]
-        use = good if len(good) >= max(2, len(f) // 4) else f
-        if len(use) < len(f) and len(good) < len(f):
-            test.flags.append(f"{test.label}: {len(f) - len(good)} RC fit(s) with a parameter at a bound "
-                              f"{'left out of' if use is good else 'used in'} the table")
-        s_use = use["soc"].to_numpy(float)
-        ab_use = use["at_bound"].fillna("").astype(str).to_numpy() if "at_bound" in use.columns else \
-            np.array([""] * len(use))
-        left = right = None
+        f = fits[np.isfinite(fits["r1_ohm"].to_numpy(float)) & np.isfinite(fits["tau1_s"].to_numpy(float))]
+        f = f.reset_index(drop=True)
+        ab_sets = [{x for x in str(a or "").split(",") if x} for a in
+                   (f["at_bound"] if "at_bound" in f.columns else [""] * len(f))]
+        fully = np.array([not a for a in ab_sets])
+        enough = max(2, len(f) // 4)
+        fast = test.fast_fits
+        if fast is not None and len(fast):
+            fast = fast[(fast["at_bound"].astype(str) == "") & np.isfinite(fast["r1_ohm"].to_numpy(float))]
+        labels = [set() for _ in range(grid.size)]
+        sources = []
+        n_bounded_used = 0
         for k in range(1, n_rc + 1):
+            names = {f"r{k}", f"tau{k}"}
+            ok_k = np.array([not (names & a) for a in ab_sets])
+            if fully.sum() >= enough:
+                use, src = f[fully], "all"
+            elif ok_k.sum() >= 2:
+                use, src = f[ok_k], f"fits resolving pair {k}"
+            elif k == 1 and fast is not None and len(fast) >= 2:
+                use, src = fast, "1-RC refits of short rests (tau up to the rest length)"
+            else:
+                use, src = f, "fits with bounded parameters"
+                n_bounded_used += 1
+            sources.append(f"pair {k}: {src}")
+            s_use = use["soc"].to_numpy(float)
             for par, sec in ((f"r{k}_ohm", f"r{k}_stderr_ohm"), (f"tau{k}_s", f"tau{k}_stderr_s")):
-                if par not in use.columns:
-                    continue
                 se = use[sec].to_numpy(float) if sec in use.columns else None
                 val, vse, ext, n, left, right = points_to_grid(s_use, use[par].to_numpy(float), grid, stderr=se,
                                                                max_extrapolation=max_extrapolation)
@@ -659,26 +730,30 @@ def build_table(test: TestAnalysis, grid: np.ndarray, n_rc: int, *,
                     out["n_rc_fits"] = n
                     flags_ext |= ext & np.isfinite(val)
             out[f"c{k}_F"] = out[f"tau{k}_s"] / out[f"r{k}_ohm"]
-        if "rmse_mV" in use.columns:
-            out["fit_rmse_mV"] = points_to_grid(s_use, use["rmse_mV"].to_numpy(float), grid,
+            # bounds hit by this pair in the fits a row was built from
+            ab_use = ["" if "at_bound" not in use.columns else str(x or "") for x in
+                      (use["at_bound"] if "at_bound" in use.columns else [""] * len(use))]
+            order = np.argsort(s_use, kind="stable")
+            so = s_use[order]
+            grp = np.concatenate([[0], np.cumsum(np.diff(so) > 0.02)]) if so.size else np.zeros(0, int)
+            ab_sorted = np.asarray(ab_use, dtype=object)[order]
+            for kk in range(grid.size):
+                for g in {left[kk], right[kk]} - {-1}:
+                    for a in ab_sorted[grp == g]:
+                        labels[kk] |= {x for x in a.split(",") if x} & names
+        if len(f) > fully.sum():
+            test.flags.append(f"{test.label}: {len(f) - int(fully.sum())} of {len(f)} RC fits had a parameter at a "
+                              f"bound; table RC pairs from: {'; '.join(sources)}")
+        good = f[fully] if fully.sum() >= enough else f
+        s_g = good["soc"].to_numpy(float)
+        if "rmse_mV" in good.columns:
+            out["fit_rmse_mV"] = points_to_grid(s_g, good["rmse_mV"].to_numpy(float), grid,
                                                 max_extrapolation=max_extrapolation)[0]
-        if "n_rc_supported" in use.columns:
-            out["n_rc_supported"] = points_to_grid(s_use, use["n_rc_supported"].to_numpy(float), grid,
-                                                   max_extrapolation=max_extrapolation)[0].round()
-        # at_bound of the merged points a row was built from
-        ms, _, _, _ = _merge_points(s_use, np.arange(len(use), dtype=float), None, 0.02)[:4]
-        order = np.argsort(s_use, kind="stable")
-        so = s_use[order]
-        grp = np.concatenate([[0], np.cumsum(np.diff(so) > 0.02)]) if so.size else np.zeros(0, int)
-        labels = []
-        for kk in range(grid.size):
-            idx = {left[kk], right[kk]} - {-1} if left is not None else set()
-            names = set()
-            for g in idx:
-                for a in ab_use[order][grp == g]:
-                    names |= {x for x in a.split(",") if x}
-            labels.append(",".join(sorted(names)))
-        out["at_bound"] = labels
+        if "n_rc_supported" in f.columns:
+            out["n_rc_supported"] = points_to_grid(f["soc"].to_numpy(float), f["n_rc_supported"].to_numpy(float),
+                                                   grid, max_extrapolation=max_extrapolation)[0].round()
+        out["at_bound"] = [",".join(sorted(x)) for x in labels]
+        out["rc_source"] = "; ".join(sources)
     # ---- bandwidth (measured, and from the table's model)
     out["bandwidth_Hz"] = np.nan
     out["tau_min_s"] = np.nan
@@ -869,6 +944,7 @@ def characterise(paths: Sequence | str | Path | pd.DataFrame, *, capacity_Ah: fl
         result.thermal = _fit_thermal(usable, _model_heat_fn(result))
     for t in tests:
         result.flags.extend(t.flags)
+    result.flags = list(dict.fromkeys(result.flags))
     if validate:
         _validate(result, partial)
     return result
@@ -1125,7 +1201,8 @@ def _fit_thermal(tests, heat_fn=None) -> ThermalFit:
                                        ocv)
         amb = df["ambient_temperature_celsius"].to_numpy(float) if "ambient_temperature_celsius" in df.columns \
             and col != "ambient_temperature_celsius" else None
-        if amb is not None and not np.isfinite(amb).any():
+        if amb is not None and (not np.isfinite(amb).any() or np.nanmax(amb) - np.nanmin(amb) < 0.05):
+            # absent, or a logged set point (constant to the digit): fit the ambient instead
             amb = None
         f = fit_thermal(df["test_time_second"].to_numpy(float), df[col].to_numpy(float), heat, amb)
         t.thermal = f
@@ -1206,20 +1283,28 @@ def _validate(result: CharacterisationResult, partial: bool):
                              ambient_C=ta, thermal=use_thermal and Tm is not None)
             sim[a:b] = r.voltage_V
         err = (sim - v) * 1e3
+        # also over the SOC range the OCV table was measured on (outside it the model extrapolates)
+        ps = t.ocv_points["soc"].to_numpy(float) if t.ocv_points is not None and len(t.ocv_points) else None
+        lo = 0.0 if t.ocv_at_0_V is not None else (np.nanmin(ps) if ps is not None else -np.inf)
+        hi = 1.0 if t.ocv_at_1_V is not None else (np.nanmax(ps) if ps is not None else np.inf)
+        in_range = (t.soc >= lo - 1e-6) & (t.soc <= hi + 1e-6)
         for fi in np.unique(t.file_index):
             m = (t.file_index == fi) & np.isfinite(err)
             if not m.any():
                 continue
+            mr = m & in_range
             name = result.source_files[fi] if fi < len(result.source_files) else str(fi)
             rows.append({"file": name, "temperature_C": t.temperature_C,
                          "rmse_mV": float(np.sqrt(np.mean(err[m] ** 2))),
-                         "max_error_mV": float(np.max(np.abs(err[m]))), "n_samples": int(m.sum())})
+                         "max_error_mV": float(np.max(np.abs(err[m]))), "n_samples": int(m.sum()),
+                         "rmse_in_ocv_range_mV": float(np.sqrt(np.mean(err[mr] ** 2))) if mr.any() else np.nan,
+                         "ocv_soc_range": f"{lo:.3f}..{hi:.3f}"})
         # decimated trace for the plots
         step = max(1, v.size // 20000)
         result.validation_traces[t.label] = pd.DataFrame({"time_s": time[::step], "voltage_V": v[::step],
                                                           "model_V": sim[::step], "error_mV": err[::step]})
     result.validation = pd.DataFrame(rows, columns=["file", "temperature_C", "rmse_mV", "max_error_mV",
-                                                    "n_samples"])
+                                                    "n_samples", "rmse_in_ocv_range_mV", "ocv_soc_range"])
 
 
 # =============================================================================== outputs
@@ -1338,7 +1423,8 @@ def summary_text(result: CharacterisationResult) -> str:
     if len(result.validation):
         for r in result.validation.itertuples():
             L.append(f"validation {Path(r.file).name}: RMSE {r.rmse_mV:.2f} mV, max |error| {r.max_error_mV:.1f} mV "
-                     f"over {r.n_samples} samples")
+                     f"over {r.n_samples} samples; RMSE {_fmt(r.rmse_in_ocv_range_mV, '.2f', ' mV')} within the "
+                     f"measured OCV range (SOC {r.ocv_soc_range})")
     if result.flags:
         L.append("")
         L.append("flags:")

@@ -148,6 +148,7 @@ def test_hppc_recovers_the_cell(hppc, cell):
     assert (r.validation["rmse_mV"] < 12).all(), r.validation
 
 
+@pytest.mark.slow
 def test_single_temperature_outputs_and_schema(tmp_path, cell):
     df = syn.paper_pulse_rest_test(cell, 25.0)
     path = tmp_path / "cell_25C.txt"
@@ -187,6 +188,7 @@ def test_single_temperature_outputs_and_schema(tmp_path, cell):
     assert "Arrhenius: not fitted" in r.summary()
 
 
+@pytest.mark.slow
 def test_files_at_one_temperature_are_one_test(cell):
     df = syn.paper_pulse_rest_test(cell, 25.0)
     cut = int(np.nonzero(df["step_id"].to_numpy() == 6)[0][0])          # start of the charge-up pass
@@ -225,6 +227,7 @@ def test_bad_input_messages(cell):
         characterise([bad.drop(columns=[]), bad], capacity_Ah=3.0)
 
 
+@pytest.mark.slow
 def test_cli_writes_outputs(tmp_path, cell, capsys):
     from cyclerkit.cli import main
     p = tmp_path / "t25.csv"
