@@ -931,7 +931,7 @@ def _branch_ocv(ocv3: np.ndarray, h: np.ndarray) -> np.ndarray:
 def simulate(model: CellModel, time_s, current_A, *, soc0: float, temperature0_C: float | None = None,
              ambient_C=25.0, thermal: bool = True, hysteresis: bool = True, v_rc0_V=None,
              hysteresis0: float = 0.0, max_thermal_iterations: int = 12,
-             thermal_tol_K: float = 1e-3) -> SimulationResult:
+             thermal_tol_K: float = 1e-3, chunk_size: int = 2_000_000) -> SimulationResult:
     """Simulate the cell's terminal voltage for a current profile.
 
     Vectorised (no per-sample Python loop): SOC by cumulative sum, RC pairs
@@ -973,6 +973,10 @@ def simulate(model: CellModel, time_s, current_A, *, soc0: float, temperature0_C
         Initial hysteresis state (-1 discharge branch, 0 mean, +1 charge).
     max_thermal_iterations, thermal_tol_K
         Fixed-point control for the electro-thermal coupling.
+    chunk_size : int
+        Records longer than this are simulated in consecutive chunks with
+        the state carried over (exact, since the model is causal); bounds
+        the memory to a few hundred bytes per chunk sample.  0 disables.
 
     Returns
     -------
@@ -982,6 +986,11 @@ def simulate(model: CellModel, time_s, current_A, *, soc0: float, temperature0_C
     n = t.size
     nrc = model.n_rc
     ta = _as_series(ambient_C, n, "ambient_C")
+    if chunk_size and n > max(int(chunk_size), 2):
+        return _simulate_chunked(model, t, cur, ta, int(chunk_size), soc0=soc0, temperature0_C=temperature0_C,
+                                 thermal=thermal, hysteresis=hysteresis, v_rc0_V=v_rc0_V,
+                                 hysteresis0=hysteresis0, max_thermal_iterations=max_thermal_iterations,
+                                 thermal_tol_K=thermal_tol_K)
     T0 = float(ta[0] if temperature0_C is None else temperature0_C)
     v0 = np.zeros(nrc) if v_rc0_V is None else np.asarray(v_rc0_V, dtype=float).reshape(-1)
     if v0.size != nrc:
@@ -1079,6 +1088,33 @@ def simulate(model: CellModel, time_s, current_A, *, soc0: float, temperature0_C
     return SimulationResult(time_s=t, current_A=cur, voltage_V=v, soc=soc, temperature_C=temp, v_rc_V=vrc,
                             heat_W=heat, ocv_V=ocv, hysteresis_state=h, r0_ohm=R[0].copy(),
                             thermal_iterations=iterations)
+
+
+def _simulate_chunked(model, t, cur, ta, chunk, *, soc0, temperature0_C, thermal, hysteresis, v_rc0_V,
+                      hysteresis0, max_thermal_iterations, thermal_tol_K) -> SimulationResult:
+    """:func:`simulate` over consecutive chunks sharing one boundary sample."""
+    n = t.size
+    keep_t = (bool(thermal) and not model.isothermal) or temperature0_C is not None
+    state = {"soc0": soc0, "temperature0_C": temperature0_C, "v_rc0_V": v_rc0_V, "hysteresis0": hysteresis0}
+    parts = []
+    a = 0
+    while True:
+        b = min(a + chunk, n)
+        r = simulate(model, t[a:b], cur[a:b], ambient_C=ta[a:b], thermal=thermal, hysteresis=hysteresis,
+                     max_thermal_iterations=max_thermal_iterations, thermal_tol_K=thermal_tol_K,
+                     chunk_size=0, **state)
+        parts.append((r, 0 if a == 0 else 1))
+        if b == n:
+            break
+        state = r.final_state()
+        if not keep_t:
+            state["temperature0_C"] = None
+        a = b - 1
+    names = ("time_s", "current_A", "voltage_V", "soc", "temperature_C", "heat_W", "ocv_V",
+             "hysteresis_state", "r0_ohm")
+    cat = {k: np.concatenate([getattr(r, k)[d:] for r, d in parts]) for k in names}
+    cat["v_rc_V"] = np.concatenate([r.v_rc_V[:, d:] for r, d in parts], axis=1)
+    return SimulationResult(**cat, thermal_iterations=max(r.thermal_iterations for r, _ in parts))
 
 
 # ---------------------------------------------------------------------------

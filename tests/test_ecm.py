@@ -223,6 +223,22 @@ def test_chained_simulations_equal_one_run():
     assert np.max(np.abs(b.voltage_V - whole.voltage_V[1200:])) < 1e-7
 
 
+@pytest.mark.parametrize("thermal", [True, False])
+def test_chunked_simulation_equals_single_pass(thermal):
+    from cyclerkit.synthetic import reference_cell
+    cell = reference_cell("nmc")
+    t = np.arange(0.0, 5000.0, 1.0)
+    cur = np.where((t // 300) % 2 == 0, -3.0, 1.5)
+    ramp = np.linspace(15.0, 35.0, t.size)
+    one = simulate(cell, t, cur, soc0=0.8, ambient_C=ramp, thermal=thermal, thermal_tol_K=1e-9)
+    many = simulate(cell, t, cur, soc0=0.8, ambient_C=ramp, thermal=thermal, thermal_tol_K=1e-9,
+                    chunk_size=777)
+    assert many.voltage_V.shape == one.voltage_V.shape
+    assert np.max(np.abs(many.voltage_V - one.voltage_V)) < 1e-8
+    assert np.max(np.abs(many.temperature_C - one.temperature_C)) < 1e-7
+    np.testing.assert_allclose(many.v_rc_V, one.v_rc_V, atol=1e-10)
+
+
 def test_bad_time_raises_data_error():
     with pytest.raises(DataError, match="non-decreasing"):
         simulate(flat_cell(), [0.0, 2.0, 1.0], [0.0, 0.0, 0.0], soc0=0.5)
