@@ -418,3 +418,23 @@ def test_arbin_units_recovered(fuzz_path, case):
     np.testing.assert_allclose(df["current_ampere"], cur, rtol=1e-12, atol=1e-15)
     np.testing.assert_allclose(df["voltage_volt"], volt, rtol=1e-12)
     assert abs(meta.start_time_utc.timestamp() - t0) < 1e-3
+
+
+def _can_read_res() -> bool:
+    import importlib.util
+    import shutil
+    return importlib.util.find_spec("galvani") is not None and shutil.which("mdb-export") is not None
+
+
+@needs_info
+@pytest.mark.skipif(not _can_read_res(), reason="galvani / mdbtools not installed")
+@pytest.mark.xfail(strict=True, reason="a corrupt Arbin .res (Jet magic + zeros): mdbtools, run by galvani, writes "
+                   "4 lines ('Reading version number...', 'offset 4096 is beyond EOF', ...) straight to stderr and "
+                   "the message ends in an empty reason ('arbin_res: the galvani reader failed: ')")
+def test_cli_info_corrupt_res_is_one_line_error(tmp_path, capfd):
+    from cyclerkit.cli import main
+    p = _write(tmp_path / "corrupt.res", b"\x00\x01\x00\x00Standard Jet DB" + b"\x00" * 200)
+    rc = main(["info", str(p)])
+    err = capfd.readouterr().err
+    assert_clean_cli_error(rc, err, p)
+    assert not err.rstrip().endswith("failed:")
