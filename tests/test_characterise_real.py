@@ -1,0 +1,125 @@
+"""Characterisation of the real pulse data in ../shared/data/real_pulse_data.
+
+Physically sensible results, and the figures measured with this code
+(``ecm_anchors.md`` §4.1 has independent quick estimates):
+
+* Nissan Leaf 33 Ah (Bitrode CSV, HPPC, 25 and 40 degC, no temperature channel):
+  R0 ~1.5 mOhm (anchor 1.57 / 1.53 mOhm at the first 0.5 s sample), tau1 ~17-21 s
+  from the 40 s rests (anchor 16-21 s).  Only the 25 and 40 degC files are here; R0
+  barely changes between them (anchor 1.57 -> 1.53 mOhm), so Ea(R0) over 25..40 degC
+  is small (measured ~1.6 +- 0.6 kJ/mol); the anchor's ~13 kJ/mol needs the 10 degC test.
+  Validation RMSE within the measured OCV range: ~18 mV at 25 degC (the 60 s rest
+  logging leaves the fast pair to the 40 s rests and tau2 near its bounds; the
+  end of discharge below the last OCV point is extrapolated).
+* Panasonic 18650PF 2.9 Ah (.mat, 5-pulse HPPC, -20..25 degC): Ea(R0) ~18 kJ/mol
+  (anchor 20.5 over -20..25), R0 ~22 mOhm at 50 % SOC / 25 degC (anchor 20.7 at 1C;
+  the table averages the 0.5..6C pulses, 4C/6C read higher), thermal CT ~50 J/K,
+  RT ~8 K/W; validation RMSE ~15 mV at 25 degC: a linear ECM cannot follow the
+  current dependence of R between 0.5C and 6C pulses.
+* LG M50 5 Ah (.mat, one 10 s pulse + 10 s rest per record, 0..45 degC): no OCV
+  and no SOC scale in these records, so only R0 per temperature: Ea ~7 kJ/mol from
+  the median R0 (anchor 7.3).
+"""
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+from conftest import shared_file
+
+from cyclerkit.arrhenius import fit_arrhenius
+from cyclerkit.characterise import characterise
+
+NISSAN = "real_pulse_data/nissan_leaf_ornl_hppc"
+PANA = "real_pulse_data/panasonic_18650pf_kollmeyer_hppc"
+
+
+@pytest.fixture(scope="module")
+def nissan():
+    files = [str(shared_file(NISSAN, f)) for f in ("NissanLeaf-cell-Low-Current-HPPC-25C-2.csv",
+                                                   "NissanLeaf-cell-Low-Current-HPPC-40C-1.csv")]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        # ORNL's own analysis uses 32 Ah for these HPPC files (rated 33.1 Ah)
+        return characterise(files, temperatures_C=[25.0, 40.0], capacity_Ah=32.0)
+
+
+def test_nissan_tables_are_physical(nissan):
+    r = nissan
+    assert [t.temperature_source for t in r.tests] == ["given", "given"]
+    for t in r.tests:
+        assert t.protocol.kind == "hppc"
+        tab = t.table
+        mid = tab[(tab["soc"] >= 0.2) & (tab["soc"] <= 0.9)]
+        ocv = mid["ocv_V"].to_numpy()
+        assert np.all(np.diff(ocv) > 0) and 3.5 < ocv.min() and ocv.max() < 4.2
+        assert 1.2e-3 < mid["r0_ohm"].median() < 2.0e-3
+        assert (mid["r1_ohm"] > 0).all() and (mid["tau1_s"] > 0).all()
+    t25 = r.table(25.0)
+    mid25 = t25[(t25["soc"] >= 0.2) & (t25["soc"] <= 0.9)]
+    assert 10 < mid25["tau1_s"].median() < 30           # from the 40 s rests, 1 s logging
+    assert "1-RC refits" in t25["rc_source"].iloc[0]     # and said so
+    # warmer cell, lower R0; Ea small over 25..40 degC for this cell
+    r0_25 = r.table(25.0)["r0_ohm"].median()
+    r0_40 = r.table(40.0)["r0_ohm"].median()
+    assert r0_40 < r0_25
+    ea = r.activation_energy("r0")
+    assert 0 < ea.ea_J_per_mol < 10e3
+    assert np.isfinite(ea.ea_stderr_J_per_mol)
+    v25 = r.validation[r.validation["temperature_C"] == 25.0].iloc[0]
+    assert v25["rmse_in_ocv_range_mV"] < 25            # measured 18.3 mV
+    assert v25["rmse_mV"] < 80                          # whole file incl. the extrapolated end of discharge
+
+
+@pytest.mark.slow
+def test_panasonic_arrhenius_and_thermal():
+    import glob
+    base = shared_file(PANA)
+    files = []
+    for pat in ("*25degC_5Pulse_HPPC*.mat", "*0degC_5pulse_HPPC*.mat", "*n20degC_5Pulse_HPPC*.mat"):
+        hits = sorted(glob.glob(str(base / "**" / pat), recursive=True))
+        hits = [h for h in hits if "/0degC" in h] if pat.startswith("*0degC") else hits
+        if not hits:
+            pytest.skip(f"{pat} not available")
+        files.append(hits[0])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = characterise(files, capacity_Ah=2.9)
+    T = r.temperatures_C
+    assert T[0] == pytest.approx(-20, abs=1.5) and T[-1] == pytest.approx(26, abs=1.5)   # measured cell temp
+    ea = r.activation_energy("r0")
+    assert ea.ea_J_per_mol == pytest.approx(20e3, abs=4e3)            # anchor 20.5 kJ/mol
+    t25 = r.table(25.0)
+    j = int(np.argmin(np.abs(t25["soc"] - 0.5)))
+    assert 0.018 < t25["r0_ohm"][j] < 0.026
+    # colder: every element larger
+    for c in ("r0_ohm", "r2_ohm"):
+        assert r.table(-20.0)[c].median() > 2 * t25[c].median()
+    assert r.thermal.identifiable, r.thermal.reason
+    assert 25 < r.thermal.heat_capacity_J_per_K < 100                 # ~45 g cell
+    assert 2 < r.thermal.thermal_resistance_K_per_W < 20
+    v = r.validation.set_index("temperature_C")["rmse_mV"]
+    assert v.iloc[-1] < 25                                             # measured ~15 mV at 25 degC
+
+
+@pytest.mark.slow
+def test_lgm50_r0_arrhenius():
+    path = str(shared_file("real_pulse_data/lgm50_wmg_pulse", "LGM50_5Ah_Pulse.mat"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = characterise([(path, f"T{T}") for T in (0, 10, 25, 45)], capacity_Ah=5.0, partial=True,
+                         validate=False, thermal=False)
+    # 10 s rests: no OCV, no RC fit -- reported, not invented
+    assert any("no rest of >= 600 s" in f for f in r.flags)
+    assert all(not np.isfinite(t.table["r1_ohm"]).any() for t in r.tests)
+    temps, r0 = [], []
+    for t in r.tests:
+        p = t.r0_points
+        p = p[(p["edge"] == "on") & (p["r0_ohm"] > 0)]
+        temps.append(t.temperature_C)
+        r0.append(float(np.median(p["r0_ohm"])))
+    assert r0[2] == pytest.approx(0.029, rel=0.15)                      # anchor 28.8 mOhm at 25 degC
+    assert np.all(np.diff(r0) < 0)
+    fit = fit_arrhenius(temps, [0.5], np.array(r0)[:, None])
+    assert fit.ea_J_per_mol == pytest.approx(7.3e3, abs=3e3)
