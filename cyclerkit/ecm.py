@@ -931,7 +931,7 @@ def _branch_ocv(ocv3: np.ndarray, h: np.ndarray) -> np.ndarray:
 def simulate(model: CellModel, time_s, current_A, *, soc0: float, temperature0_C: float | None = None,
              ambient_C=25.0, thermal: bool = True, hysteresis: bool = True, v_rc0_V=None,
              hysteresis0: float = 0.0, max_thermal_iterations: int = 12,
-             thermal_tol_K: float = 1e-3, chunk_size: int = 2_000_000) -> SimulationResult:
+             thermal_tol_K: float = 1e-3, chunk_size: int = 500_000) -> SimulationResult:
     """Simulate the cell's terminal voltage for a current profile.
 
     Vectorised (no per-sample Python loop): SOC by cumulative sum, RC pairs
@@ -975,8 +975,10 @@ def simulate(model: CellModel, time_s, current_A, *, soc0: float, temperature0_C
         Fixed-point control for the electro-thermal coupling.
     chunk_size : int
         Records longer than this are simulated in consecutive chunks with
-        the state carried over (exact, since the model is causal); bounds
-        the memory to a few hundred bytes per chunk sample.  0 disables.
+        the state carried over (exact, since the model is causal).  Bounds
+        the working memory and keeps temporaries cache- and allocator-
+        friendly (500 k samples is ~25 % faster than one 2 M block).  0
+        disables chunking.
 
     Returns
     -------
