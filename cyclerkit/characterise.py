@@ -767,6 +767,8 @@ def build_table(test: TestAnalysis, grid: np.ndarray, n_rc: int, *,
     ts = out[[f"tau{k}_s" for k in range(1, n_rc + 1)]].to_numpy(float)
     out["bandwidth_model_Hz"] = [_spectrum.model_bandwidth(rs[i], ts[i], threshold=threshold)
                                  for i in range(grid.size)]
+    out["bandwidth_impedance_Hz"] = [_spectrum.impedance_bandwidth(rs[i], ts[i], threshold=threshold)
+                                     for i in range(grid.size)]
     out["extrapolated"] = flags_ext
     out.insert(0, "temperature_C", test.temperature_C)
     return out
@@ -1407,9 +1409,16 @@ def summary_text(result: CharacterisationResult) -> str:
             L.append(f"  flagged rows: {nab} with a parameter at a bound, {next_} extrapolated")
         if t.arx_fits is not None and len(t.arx_fits) and fits is not None and len(fits):
             m = fits.merge(t.arx_fits, on="step", suffixes=("", "_arx"))
-            if len(m) and "r1_ohm_arx" in m.columns:
-                d = np.nanmedian(np.abs(m["r1_ohm_arx"] / m["r1_ohm"] - 1))
-                L.append(f"  ARX vs lmfit: median |R1 difference| {_fmt(100 * d, '.1f', ' %')} over {len(m)} rests")
+            parts = []
+            for c in ("r1_ohm", "tau1_s", "r2_ohm", "tau2_s"):
+                if f"{c}_arx" in m.columns and len(m):
+                    with np.errstate(all="ignore"):
+                        d = np.abs(m[f"{c}_arx"].to_numpy(float) / m[c].to_numpy(float) - 1)
+                    d = d[np.isfinite(d)]
+                    if d.size:
+                        parts.append(f"{c.split('_')[0]} {100 * np.median(d):.1f} %")
+            if parts:
+                L.append(f"  ARX vs lmfit over {len(m)} rests, median |difference|: " + ", ".join(parts))
         if t.thermal is not None:
             L.append("  " + t.thermal.report())
     L.append("")
