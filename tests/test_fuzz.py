@@ -11,6 +11,7 @@ files written here.  No shared data needed.
 from __future__ import annotations
 
 import contextlib
+import functools
 import io
 from pathlib import Path
 
@@ -26,6 +27,8 @@ from cyclerkit.schema import REQUIRED
 
 FAST = settings(max_examples=150, deadline=None, derandomize=True,
                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+KNOWN = settings(max_examples=80, deadline=None, derandomize=True,
+                 suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
 SLOW = settings(max_examples=1500, deadline=None, suppress_health_check=[HealthCheck.too_slow,
                                                                          HealthCheck.data_too_large])
 
@@ -202,7 +205,7 @@ def test_truncation_keeps_a_prefix_of_the_rows(fuzz_path, base, cut):
     number leaves a valid, shorter number) but must then carry a warning."""
     full = BASES[base]
     data = full[:min(cut, len(full))]
-    ref = cyclerkit.read(_write(fuzz_path.with_name("full.dat"), full))[0]
+    ref = _reference(base, fuzz_path.with_name(f"full_{base}.dat"))
     got = check_read(_write(fuzz_path, data))
     if got is None:
         return
@@ -218,6 +221,11 @@ def test_truncation_keeps_a_prefix_of_the_rows(fuzz_path, base, cut):
         # (with fewer rows before it the reader has nothing to compare the field length with)
         assert any("cut off" in w and f"line {n + (3 if base == 'maccor' else 2)}" in w
                    for w in meta.warnings), meta.warnings
+
+
+@functools.lru_cache(maxsize=None)
+def _reference(base: str, path: Path):
+    return cyclerkit.read(_write(path, BASES[base]))[0]
 
 
 def _cut_points(full: bytes, exhaustive: bool) -> list[int]:
@@ -369,9 +377,20 @@ def maccor_known(draw):
     return ("\r\n".join(lines) + "\r\n").encode(), want, style
 
 
-@FAST
+@KNOWN
 @given(case=maccor_known())
 def test_maccor_current_sign_recovered(fuzz_path, case):
+    _check_maccor_known(fuzz_path, case)
+
+
+@pytest.mark.slow
+@SLOW
+@given(case=maccor_known())
+def test_maccor_current_sign_recovered_slow(fuzz_path, case):
+    _check_maccor_known(fuzz_path, case)
+
+
+def _check_maccor_known(fuzz_path, case):
     data, (true, rest, want_rest), style = case
     df, meta = check_read(_write(fuzz_path, data))
     assert meta.format == "maccor_txt"
@@ -408,9 +427,20 @@ def arbin_known(draw):
     return ("\n".join(lines) + "\n").encode(), t, cur, volt, t0
 
 
-@FAST
+@KNOWN
 @given(case=arbin_known())
 def test_arbin_units_recovered(fuzz_path, case):
+    _check_arbin_known(fuzz_path, case)
+
+
+@pytest.mark.slow
+@SLOW
+@given(case=arbin_known())
+def test_arbin_units_recovered_slow(fuzz_path, case):
+    _check_arbin_known(fuzz_path, case)
+
+
+def _check_arbin_known(fuzz_path, case):
     data, t, cur, volt, t0 = case
     df, meta = check_read(_write(fuzz_path, data))
     assert meta.format == "arbin_csv"

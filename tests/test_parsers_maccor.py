@@ -66,7 +66,7 @@ SPECS = {s.name: s for s in (
          (0.0, 3.46250, 0.0), (2 * 86400 + 2 * 3600 + 52 * 60 + 51.5699996948242, 3.55131, 0.0),
          _utc(2020, 12, 11, 12, 22, 12)),
     # 12-line preamble, blank line after the header, TestTime in minutes, unsigned D current;
-    # the last line lacks the trailing tab (see test_maccor_002_last_line)
+    # the last line lacks the trailing tab the other rows carry (see test_maccor_002_last_line)
     Spec("maccor_002.txt", "maccor_txt", 14, "\t", "TestTime", "number", 60.0,
          "Voltage [V]", 1.0, "Current [A]", 1.0, "Md", "DPT Time", 7446,
          (0.0, 0.1783, 0.0), (3809.841833 * 60, 1.3000, -0.00016037), _utc(2021, 5, 11, 15, 40, 24)),
@@ -173,7 +173,7 @@ def parsed(name: str) -> tuple[pd.DataFrame, cyclerkit.RecordMetadata]:
 
 
 def kept(name: str) -> int:
-    """Rows the comparison uses (the reader may drop maccor_002's last line)."""
+    """Rows the comparisons use (all of them; a short read fails test_format_and_row_count)."""
     return min(len(parsed(name)[0]), SPECS[name].n_rows)
 
 
@@ -191,10 +191,7 @@ def test_format_and_row_count(name):
     assert len(r.rows) == spec.n_rows  # the hand-written spec matches the file
     df, meta = parsed(name)
     assert meta.format == spec.fmt
-    if name == "maccor_002.txt":
-        assert len(df) in (spec.n_rows - 1, spec.n_rows)
-    else:
-        assert len(df) == spec.n_rows
+    assert len(df) == spec.n_rows
     for c in ("test_time_second", "voltage_volt", "current_ampere"):
         assert str(df[c].dtype) == "float64"
 
@@ -205,14 +202,7 @@ def test_first_and_last_rows(name):
     df, _ = parsed(name)
     cols = ["test_time_second", "voltage_volt", "current_ampere"]
     np.testing.assert_allclose(df[cols].iloc[0].to_numpy(float), spec.first, rtol=1e-9, atol=1e-9)
-    if len(df) == spec.n_rows:
-        np.testing.assert_allclose(df[cols].iloc[-1].to_numpy(float), spec.last, rtol=1e-9, atol=1e-9)
-    else:  # maccor_002: the line before the last one
-        r = raw(name)
-        n = kept(name)
-        np.testing.assert_allclose(df[cols].iloc[-1].to_numpy(float),
-                                   [raw_time_s(spec, r)[n - 1], r.floats(spec.volt_col)[n - 1] * spec.volt_factor,
-                                    raw_current_a(spec, r)[n - 1]], rtol=1e-9)
+    np.testing.assert_allclose(df[cols].iloc[-1].to_numpy(float), spec.last, rtol=1e-9, atol=1e-9)
 
 
 @pytest.mark.parametrize("name", ALL)
@@ -374,18 +364,15 @@ def test_maccor_002_minutes_detected_from_wall_clock():
 
 
 def test_maccor_002_last_line():
-    """The good rows are kept; if the reader drops the last line it says which line.
-
-    The file's rows end with a tab (29 fields for 28 headers); line 7461, the
-    last, has the 28 values but no trailing tab."""
+    """The file's rows end with a tab (29 fields for 28 headers); line 7461, the
+    last, has the 28 values but no trailing tab: it is complete and kept, not
+    reported as cut off."""
     r = raw("maccor_002.txt")
     assert r.lines[7460].startswith("7446\t")  # line 7461 (1-based)
+    assert len(r.rows[-1]) == len(r.header) == len(r.rows[0]) - 1
     df, meta = parsed("maccor_002.txt")
-    np.testing.assert_allclose(df["record_index"].to_numpy()[:7445], np.arange(1, 7446))
-    if len(df) == 7445:
-        assert any("7461" in w for w in meta.warnings), meta.warnings
-    else:
-        assert df["record_index"].iloc[-1] == 7446
+    np.testing.assert_allclose(df["record_index"].to_numpy(), np.arange(1, 7447))
+    assert not any("7461" in w for w in meta.warnings), meta.warnings
 
 
 def test_maccor_002_complete_last_row_is_kept():
