@@ -16,20 +16,28 @@ so the transfer function from current to overpotential is::
          = B(z) / A(z),   A(z) = prod_k (1 - p_k z^-1) = 1 + a_1 z^-1 + ... + a_n z^-n
 
 i.e. the ARX equation ``y[n] = -sum_j a_j y[n-j] + sum_{j=0..n} b_j I[n-j]``
-with ``y = V - OCV``.  Without a known OCV the equation is *differenced*
-(``dy[n] = y[n] - y[n-1]``), which removes the constant OCV exactly.  For a
-long CC step the OCV also moves, ``OCV[n] - OCV[n-1] = kappa I[n-1]``
-(``kappa = k dt / 3600``, k the OCV slope in V/Ah); then (``ocv_drift``) the
-differenced model is ``A(z) dV = beta(z) I`` with
-``beta(z) = B(z) (1 - z^-1) + kappa z^-1 A(z)`` (n + 2 coefficients, still
-linear in the unknowns), and B and kappa are recovered from beta by a small
-linear solve.
+with ``y = V - OCV``.  Without a known OCV, two equivalent ways remove it:
 
-Estimation: ordinary (equation-error) least squares, then a few
-instrumental-variable iterations in which the noise-free simulated output of
-the current estimate replaces the measured voltage in the autoregressive
-columns: plain LS is biased by measurement noise (badly so for poles close to
-1, tau >> dt), IV is not.
+* ``form="level"`` (default): with ``y = V - V[0]`` and an OCV that moves
+  linearly with the charge drawn Q (Ah), ``OCV = c0 + c1 Q``, the equation
+  ``A(z) y = B'(z) I + c0' + c1' Q[n]`` is exact and linear in the unknowns
+  (``c0' = c0 A(1)``, ``c1' = c1 A(1)``; since ``Q[n] - Q[n-j]`` is a sum of
+  past currents, ``A(z) (c1 Q)`` only mixes ``c1 dt/3600 sum_{j>=l} a_j`` into
+  ``b_l``, which is undone after the fit).
+* ``form="difference"`` (the paper's): ``dy[n] = y[n] - y[n-1]`` cancels the
+  constant OCV; an OCV drift ``kappa I[n-1]`` per sample makes the model
+  ``A(z) dV = beta(z) I`` with ``beta(z) = B(z) (1 - z^-1) + kappa z^-1 A(z)``,
+  and B and kappa are recovered from beta by a small linear solve.
+
+Estimation.  Equation-error least squares (the paper's method) is biased by
+measurement noise, badly so for poles close to 1 (tau >> dt) and worse on
+the differenced equation, which amplifies high-frequency noise.  The level
+form is therefore refined by Steiglitz-McBride iterations: every signal is
+prefiltered by ``1/A(z)`` of the current estimate and the linear problem is
+solved again; for white measurement noise the fixed point lies close to the
+simulation-error (output-error) solution, which removes most of the noise
+bias (a sequence of linear least-squares solves, no initial guess).
+The difference form is refined by instrumental variables instead.
 
 Mapping back (partial fractions of B/A, :func:`scipy.signal.residuez`):
 ``H(z) = sum_k r_k / (1 - p_k z^-1) + k0`` gives ``p_k`` (the roots of A),
@@ -40,8 +48,9 @@ physical parameters follow from the LS covariance by the delta method
 (numerical Jacobian of the mapping).
 
 The method is fast and needs no initial guess, so it is a useful
-cross-check of :mod:`cyclerkit.rc_fit`; with noisy, quantised data and
-tau2 >> dt it remains less accurate than the non-linear fit.
+cross-check of :mod:`cyclerkit.rc_fit`.  It needs a uniform grid: data
+logged at several rates are resampled (current zero-order hold, voltage
+linear), which costs accuracy at the current edges.
 """
 from __future__ import annotations
 
@@ -78,6 +87,9 @@ class ARXResult:
     rmse_mV : float
         Simulation (not one-step-ahead) error of the identified model.
     success : bool
+        Poles real in (0, 1), resistances positive, simulation RMSE within
+        max(2 mV, 5 % of the window's voltage span), and every R_k, tau_k
+        with a relative standard error of at most 50 %.
     message : str
     resampled : bool
         Whether the data were resampled to a uniform grid.
@@ -102,11 +114,18 @@ class ARXResult:
 
 
 def uniform_grid(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarray, *,
-                 dt_s: float | None = None, tol: float = 0.01):
+                 dt_s: float | None = None, tol: float = 0.01, t_origin_s: float | None = None):
     """Resample onto a uniform time grid when the sampling is not uniform.
 
-    The current is resampled zero-order-hold (the last logged value), the
-    voltage linearly.  Returns ``(t, i, v, dt, resampled)``.
+    Without ``t_origin_s`` the grid starts at the first sample; the current
+    is resampled zero-order-hold (the last logged value) and the voltage
+    linearly.  With ``t_origin_s`` (a current edge) the grid passes through
+    that time, each grid point takes the current of the first logged sample
+    at or after it (the exact discretisation wants the current flowing
+    during ``[t_n, t_n + dt)``) and the voltage interpolated linearly, except
+    at a current change, where it takes the voltage of the first sample of
+    the new step (the voltage just after the edge) rather than a value
+    interpolated across the jump.  Returns ``(t, i, v, dt, resampled)``.
     """
     t = np.asarray(time_s, dtype=float)
     i = np.asarray(current_A, dtype=float)
@@ -117,11 +136,24 @@ def uniform_grid(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarra
         if not len(pos):
             raise DataError("the window has no time progression: ARX needs sampled data")
         dt_s = float(np.median(pos))
-    if len(d) and np.all(np.abs(d - dt_s) <= tol * dt_s):
+    if t_origin_s is None and len(d) and np.all(np.abs(d - dt_s) <= tol * dt_s):
         return t, i, v, dt_s, False
-    tg = np.arange(t[0], t[-1] + 0.5 * dt_s, dt_s)
-    idx = np.clip(np.searchsorted(t, tg, side="right") - 1, 0, len(t) - 1)
-    return tg, i[idx], np.interp(tg, t, v), dt_s, True
+    if t_origin_s is None:
+        tg = np.arange(t[0], t[-1] + 0.5 * dt_s, dt_s)
+        idx = np.clip(np.searchsorted(t, tg, side="right") - 1, 0, len(t) - 1)
+        return tg, i[idx], np.interp(tg, t, v), dt_s, True
+    k0 = int(np.ceil((t[0] - t_origin_s) / dt_s - 1e-9))
+    k1 = int(np.floor((t[-1] - t_origin_s) / dt_s + 1e-9))
+    tg = t_origin_s + dt_s * np.arange(k0, k1 + 1)
+    idx = np.clip(np.searchsorted(t, tg - 1e-9, side="left"), 0, len(t) - 1)
+    ig = i[idx]
+    vg = np.interp(tg, t, v)
+    # at a current change the voltage is taken from the first sample of the new step, not
+    # interpolated across the jump
+    span = float(np.ptp(ig)) or 1.0
+    edge = np.concatenate(([False], np.abs(np.diff(ig)) > 0.05 * span))
+    vg[edge] = v[idx[edge]]
+    return tg, ig, vg, dt_s, True
 
 
 def _design(y: np.ndarray, u: np.ndarray, n: int, mode: str, y_inst: np.ndarray | None = None):
@@ -171,15 +203,6 @@ def _split_drift(a: np.ndarray, beta: np.ndarray) -> tuple[np.ndarray, float]:
     return x[:n + 1], float(x[n + 1])
 
 
-def _theta_split(theta: np.ndarray, n: int, mode: str):
-    a = np.concatenate(([1.0], theta[:n]))
-    if mode == "drift":
-        b, kappa = _split_drift(a, theta[n:])
-    else:
-        b, kappa = theta[n:2 * n + 1], 0.0
-    return a, b, kappa
-
-
 def _simulate_output(theta: np.ndarray, n: int, mode: str, u: np.ndarray, y0: np.ndarray) -> np.ndarray | None:
     """Noise-free model output (same variable as the regression's y), or None when unstable."""
     a = np.concatenate(([1.0], theta[:n]))
@@ -224,11 +247,47 @@ def map_arx(a: np.ndarray, b: np.ndarray, dt_s: float) -> tuple[float, np.ndarra
     return r0, rk[order], tau[order], p[order], msg
 
 
-def _theta_to_params(theta: np.ndarray, n: int, dt_s: float, mode: str = "diff") -> np.ndarray:
+def _design_level(y: np.ndarray, u: np.ndarray, one: np.ndarray, q: np.ndarray | None, n: int):
+    """Regression of the level form ``A(z) y = B'(z) u + c0' + c1' Q`` (see
+    :func:`identify_arx`); the signals may be prefiltered (all by the same
+    filter, which keeps the equation exact)."""
+    m = len(y)
+    if m - n <= 2 * n + 5:
+        raise DataError(f"{m} samples are too few for a {n}-RC ARX identification")
+    cols = [-y[n - j:m - j] for j in range(1, n + 1)]
+    cols += [u[n - j:m - j] for j in range(0, n + 1)]
+    cols.append(one[n:])
+    if q is not None:
+        q = np.atleast_2d(q.T).T if q.ndim == 1 else q
+        cols.extend(q[n:, j] for j in range(q.shape[1]))
+    return np.column_stack(cols), y[n:]
+
+
+def _theta_to_ab(theta: np.ndarray, n: int, form: str, drift: bool, dt_s: float):
+    """ARX parameter vector -> (a, b, ocv constant c0, OCV slope c1 in V per Ah)."""
+    a = np.concatenate(([1.0], theta[:n]))
+    if form == "difference":
+        if drift:
+            b, kappa = _split_drift(a, theta[n:])
+            return a, b, np.nan, kappa * 3600.0 / dt_s
+        return a, theta[n:2 * n + 1], np.nan, 0.0
+    b = np.array(theta[n:2 * n + 1], dtype=float)
+    if form == "plain":
+        return a, b, 0.0, 0.0
+    gain = float(np.sum(a))
+    c0 = theta[2 * n + 1] / gain if gain else np.nan
+    c1 = theta[2 * n + 2] / gain if (drift and gain) else 0.0
+    # A(z) (c1 Q) = c1 sum(a) Q[n] - c1 dt/3600 sum_l u[n-l] sum_{j>=l} a_j: undo that mixing into B
+    for l in range(1, n + 1):
+        b[l] += c1 * dt_s / 3600.0 * float(np.sum(a[l:]))
+    return a, b, c0, c1
+
+
+def _theta_to_params(theta: np.ndarray, n: int, dt_s: float, form: str = "level", drift: bool = True) -> np.ndarray:
     if not np.all(np.isfinite(theta)):
         return np.full(2 * n + 1, np.nan)
     try:
-        a, b, _ = _theta_split(theta, n, mode)
+        a, b, _, _ = _theta_to_ab(theta, n, form, drift, dt_s)
     except np.linalg.LinAlgError:
         return np.full(2 * n + 1, np.nan)
     r0, rk, tau, _, _ = map_arx(a, b, dt_s)
@@ -236,9 +295,14 @@ def _theta_to_params(theta: np.ndarray, n: int, dt_s: float, mode: str = "diff")
     return out if len(out) == 2 * n + 1 else np.full(2 * n + 1, np.nan)
 
 
+def _stable(a: np.ndarray) -> bool:
+    return len(a) < 2 or bool(np.all(np.abs(np.roots(a)) < 1.0))
+
+
 def identify_arx(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarray, *, n_rc: int = 2,
                  ocv_V: float | np.ndarray | None = None, ocv_drift: bool = True,
-                 dt_s: float | None = None, iv_iterations: int = 3) -> ARXResult:
+                 dt_s: float | None = None, form: str = "level", iterations: int = 30,
+                 t_origin_s: float | None = None) -> ARXResult:
     """Identify R0 and ``n_rc`` RC pairs by linear least squares on the ARX form.
 
     Parameters
@@ -249,15 +313,23 @@ def identify_arx(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarra
     n_rc : {1, 2, 3}
     ocv_V : float or array, optional
         Known OCV (scalar or per sample): then ``y = V - OCV`` is used
-        undifferenced.  Default: differenced equation, OCV not needed.
+        (``form`` is ignored: "plain").
     ocv_drift : bool
-        Model an OCV moving linearly with the charge drawn (differenced form
-        only; see the module docstring).
+        Model an OCV moving linearly with the charge drawn.
     dt_s : float, optional
         Grid interval for resampling (default: median interval).
-    iv_iterations : int
-        Instrumental-variable refinements after the least-squares start (0 =
-        plain equation-error least squares, the paper's method).
+    form : {"level", "difference"}
+        ``"level"`` (default): ``A(z) (V - V0) = B'(z) I + c0' + c1' Q`` with
+        the OCV offset and slope as regressors (Q = charge drawn, Ah),
+        estimated by Steiglitz-McBride iterations; ``"difference"``: the
+        differenced equation (the OCV offset cancels), least squares then
+        instrumental variables.
+    iterations : int
+        Steiglitz-McBride (level form) or instrumental-variable (difference
+        form) refinements; 0 = plain equation-error least squares.
+    t_origin_s : float, optional
+        A current-edge time the resampling grid must pass through (see
+        :func:`uniform_grid`).
 
     Returns
     -------
@@ -265,37 +337,73 @@ def identify_arx(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarra
     """
     if n_rc not in (1, 2, 3):
         raise DataError(f"n_rc must be 1, 2 or 3, got {n_rc!r}")
-    t, i, v, dt, resampled = uniform_grid(time_s, current_A, voltage_V, dt_s=dt_s)
+    if form not in ("level", "difference"):
+        raise DataError(f"form must be 'level' or 'difference', got {form!r}")
+    t, i, v, dt, resampled = uniform_grid(time_s, current_A, voltage_V, dt_s=dt_s, t_origin_s=t_origin_s)
     if np.ptp(i) <= 0:
         raise DataError("the current does not change in the window: ARX identification needs a current step")
-    if ocv_V is None:
-        y = v
-        mode = "drift" if ocv_drift else "diff"
-    else:
+    q = np.concatenate(([0.0], np.cumsum(i[:-1] * dt))) / 3600.0
+    if ocv_V is not None:
         o = np.asarray(ocv_V, dtype=float)
         if o.ndim and len(o) != len(np.asarray(time_s)):
             raise DataError("ocv_V must be a scalar or have one value per sample")
         y = v - (np.interp(t, np.asarray(time_s, dtype=float), o) if o.ndim else float(o))
-        mode = "plain"
-    Phi, Y, start = _design(y, i, n_rc, mode)
-    scale = np.maximum(np.sqrt(np.mean(Phi ** 2, axis=0)), 1e-300)
-    theta = np.linalg.lstsq(Phi / scale, Y, rcond=None)[0] / scale
+        form_used, drift = "plain", False
+    else:
+        form_used, drift = form, bool(ocv_drift)
+        y = v - v[0]
     used = "least squares"
-    # instrumental variables: the noise-free simulated output replaces the measured
-    # one in the autoregressive columns, which removes the noise bias of equation-error LS
-    for _ in range(iv_iterations):
-        x = _simulate_output(theta, n_rc, mode, i, y)
-        if x is None:
-            break
-        Z, _, _ = _design(y, i, n_rc, mode, y_inst=x)
-        try:
-            th_iv = np.linalg.solve((Z / scale).T @ (Phi / scale), (Z / scale).T @ Y) / scale
-        except np.linalg.LinAlgError:
-            break
-        if not np.all(np.isfinite(th_iv)):
-            break
-        theta = th_iv
-        used = f"instrumental variables ({iv_iterations} iterations)"
+    if form_used == "difference":
+        mode = "drift" if drift else "diff"
+        Phi, Y, _ = _design(v, i, n_rc, mode)
+        scale = np.maximum(np.sqrt(np.mean(Phi ** 2, axis=0)), 1e-300)
+        theta = np.linalg.lstsq(Phi / scale, Y, rcond=None)[0] / scale
+        # instrumental variables: the simulated output replaces the measured one in the AR columns
+        for it in range(iterations):
+            x = _simulate_output(theta, n_rc, mode, i, v)
+            if x is None:
+                break
+            Z, _, _ = _design(v, i, n_rc, mode, y_inst=x)
+            try:
+                th = np.linalg.solve((Z / scale).T @ (Phi / scale), (Z / scale).T @ Y) / scale
+            except np.linalg.LinAlgError:
+                break
+            if not np.all(np.isfinite(th)):
+                break
+            theta = th
+            used = f"instrumental variables ({it + 1} iterations)"
+    else:
+        one = np.ones_like(y)
+        # (an OCV curvature term c2 Q^2 is not exact through A(z) - it mixes Q * I products - and
+        # was found to make the fits worse, so the OCV is linear in the charge)
+        qq = q[:, None] if drift and form_used == "level" else None
+        if form_used == "plain":
+            def design(yy, uu, oo, qv):
+                P, T = _design_level(yy, uu, oo, None, n_rc)
+                return P[:, :-1], T          # no constant: the OCV is known
+        else:
+            def design(yy, uu, oo, qv):
+                return _design_level(yy, uu, oo, qv, n_rc)
+        Phi, Y = design(y, i, one, qq)
+        scale = np.maximum(np.sqrt(np.mean(Phi ** 2, axis=0)), 1e-300)
+        theta = np.linalg.lstsq(Phi / scale, Y, rcond=None)[0] / scale
+        # Steiglitz-McBride: prefilter every signal by 1/A(z) of the current estimate and solve
+        # again; the fixed point minimises the simulation (output) error, so white measurement
+        # noise no longer biases the poles as it does plain equation-error least squares
+        for it in range(iterations):
+            a_k = np.concatenate(([1.0], theta[:n_rc]))
+            if not _stable(a_k):
+                break
+            f = lambda x: signal.lfilter([1.0], a_k, x)  # noqa: E731
+            Pf, Yf = design(f(y), f(i), f(one), signal.lfilter([1.0], a_k, qq, axis=0) if qq is not None else None)
+            th = np.linalg.lstsq(Pf / scale, Yf, rcond=None)[0] / scale
+            if not np.all(np.isfinite(th)):
+                break
+            converged = np.allclose(th, theta, rtol=1e-9, atol=0.0)
+            theta, Phi, Y = th, Pf, Yf
+            used = f"Steiglitz-McBride ({it + 1} iterations)"
+            if converged:
+                break
     resid = Y - Phi @ theta
     dof = max(len(Y) - len(theta), 1)
     s2 = float(resid @ resid) / dof
@@ -304,57 +412,60 @@ def identify_arx(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarra
     except np.linalg.LinAlgError:
         cov = np.full((len(theta), len(theta)), np.nan)
     try:
-        a, b, kappa = _theta_split(theta, n_rc, mode)
+        a, b, c0, c1 = _theta_to_ab(theta, n_rc, form_used, drift, dt)
     except np.linalg.LinAlgError:
-        a, b, kappa = np.concatenate(([1.0], theta[:n_rc])), np.full(n_rc + 1, np.nan), 0.0
+        a, b, c0, c1 = np.concatenate(([1.0], theta[:n_rc])), np.full(n_rc + 1, np.nan), np.nan, 0.0
     r0, rk, tau, poles, msg = map_arx(a, b, dt)
     # delta-method standard errors of (R0, R_k, tau_k)
     names = ["r0"] + [f"r{k + 1}" for k in range(n_rc)] + [f"tau{k + 1}" for k in range(n_rc)]
     stderr = {nm: np.nan for nm in names}
     if not msg and np.all(np.isfinite(cov)):
         base = np.concatenate(([r0], rk, tau))
-        nt = len(theta)
-        J = np.zeros((len(base), nt))
-        for j in range(nt):
+        J = np.zeros((len(base), len(theta)))
+        for j in range(len(theta)):
             h = 1e-6 * max(abs(theta[j]), 1e-8)
             th = theta.copy()
             th[j] += h
-            J[:, j] = (_theta_to_params(th, n_rc, dt, mode) - base) / h
+            J[:, j] = (_theta_to_params(th, n_rc, dt, form_used, drift) - base) / h
         cp = J @ cov @ J.T
         stderr = {nm: float(np.sqrt(max(cp[k, k], 0.0))) for k, nm in enumerate(names)}
-    # simulation error of the identified model (OCV offset and drift by LS)
+    # simulation error of the identified model; OCV offset (and slope) by least squares
     with np.errstate(over="ignore", invalid="ignore"):
-        y_sim = signal.lfilter(b, a, i) if np.all(np.isfinite(b)) else np.full(len(i), np.nan)
-    q = np.concatenate(([0.0], np.cumsum(i[:-1] * dt))) / 3600.0
-    if mode != "plain":
-        X = np.column_stack((np.ones_like(q), q)) if mode == "drift" else np.ones((len(q), 1))
-        if not np.all(np.isfinite(y_sim)):
-            X = X[:0]
-        if len(X):
+        y_sim = signal.lfilter(b, a, i) if np.all(np.isfinite(b)) and _stable(a) else np.full(len(i), np.nan)
+        if form_used == "plain":
+            o = np.asarray(ocv_V, dtype=float)
+            ocv_end = float(o[-1]) if o.ndim else float(o)
+            err = y - y_sim
+        elif np.all(np.isfinite(y_sim)):
+            X = np.column_stack((np.ones_like(q), q)) if drift else np.ones((len(q), 1))
             coef, *_ = np.linalg.lstsq(X, v - y_sim, rcond=None)
             ocv_curve = X @ coef
             ocv_end = float(ocv_curve[-1])
             err = v - y_sim - ocv_curve
         else:
             ocv_end, err = np.nan, np.full(len(v), np.nan)
-    else:
-        o = np.asarray(ocv_V, dtype=float)
-        ocv_end = float(o[-1]) if o.ndim else float(o)
-        err = y - y_sim
-    with np.errstate(over="ignore", invalid="ignore"):
         rmse = float(np.sqrt(np.mean(err ** 2)) * 1e3) if np.all(np.isfinite(err)) else np.nan
     if not np.isfinite(rmse):
         rmse = np.nan                 # an unstable identified model: no simulation error to report
     c_f = (tau / rk).tolist() if not msg else [np.nan] * n_rc
-    success = not msg and np.isfinite(r0) and r0 > 0 and np.all(rk > 0)
+    success = not msg and np.isfinite(r0) and r0 > 0 and bool(np.all(rk > 0))
     if not msg and not success:
         msg = "a resistance came out non-positive"
+    # quality gates: an identified model must reproduce the window and have defined parameters
+    v_span_mV = float(np.ptp(v)) * 1e3
+    if success and not (np.isfinite(rmse) and rmse <= max(2.0, 0.05 * v_span_mV)):
+        success, msg = False, f"simulation RMSE {rmse:.3g} mV is more than 5 % of the window's {v_span_mV:.3g} mV"
+    if success:
+        rel = [stderr.get(f"tau{k + 1}", np.nan) / tau[k] for k in range(n_rc)]
+        rel += [stderr.get(f"r{k + 1}", np.nan) / rk[k] for k in range(n_rc)]
+        if not all(np.isfinite(x) and x <= 0.5 for x in rel):
+            success, msg = False, "a time constant or resistance has a relative standard error above 50 %"
     return ARXResult(n_rc=n_rc, r0_ohm=float(r0), r_ohm=[float(x) for x in rk], tau_s=[float(x) for x in tau],
                      c_F=[float(x) for x in c_f], stderr=stderr, ocv_V=ocv_end, a=a, b=b, poles=poles,
                      dt_s=float(dt), rmse_mV=rmse, success=bool(success),
                      message=(msg or "identified; poles real in (0, 1)") + f" [{used}]", resampled=resampled,
-                     extra={"theta": theta, "theta_cov": cov, "mode": mode,
-                            "ocv_slope_V_per_Ah": kappa * 3600.0 / dt if mode == "drift" else 0.0})
+                     extra={"theta": theta, "theta_cov": cov, "form": form_used, "ocv_drift": drift,
+                            "ocv_slope_V_per_Ah": float(c1) if np.isfinite(c1) else np.nan})
 
 
 @dataclass
@@ -390,7 +501,9 @@ def recursive_least_squares(time_s: np.ndarray, current_A: np.ndarray, voltage_V
                             ocv_drift: bool = False, map_every: int = 10,
                             theta0: np.ndarray | None = None) -> RLSResult:
     """Recursive least squares with exponential forgetting on the differenced
-    ARX equation of :func:`identify_arx` (the paper's on-line formulation).
+    ARX equation of :func:`identify_arx` (``form="difference"``: the paper's
+    on-line formulation; equation-error, so noise biases it as it does the
+    batch least squares).
 
     Standard RLS update (lambda = ``forgetting``)::
 
@@ -429,11 +542,11 @@ def recursive_least_squares(time_s: np.ndarray, current_A: np.ndarray, voltage_V
         out[n + offset] = th / scale
     rows = []
     for n in range(offset, len(t), max(int(map_every), 1)):
-        vals = _theta_to_params(out[n], n_rc, dt, mode)
+        vals = _theta_to_params(out[n], n_rc, dt, "difference", ocv_drift)
         rows.append([t[n]] + vals.tolist())
     cols = ["time_s", "r0_ohm"] + [f"r{k + 1}_ohm" for k in range(n_rc)] + [f"tau{k + 1}_s" for k in range(n_rc)]
     params = pd.DataFrame(rows, columns=cols)
-    last = _theta_to_params(out[-1], n_rc, dt, mode)
+    last = _theta_to_params(out[-1], n_rc, dt, "difference", ocv_drift)
     final = {"r0_ohm": float(last[0]), "r_ohm": last[1:n_rc + 1].tolist(), "tau_s": last[n_rc + 1:].tolist()}
     return RLSResult(time_s=t, theta=out, params=params, final=final, forgetting=lam, dt_s=dt)
 
@@ -444,10 +557,14 @@ def fit_all(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, n_rc: int = 
     parameter columns as :func:`cyclerkit.rc_fit.fit_all` for comparison.
 
     Each window runs from up to ``pre_rest_samples`` samples of the rest
-    before the pulse to the end of the rest after it, resampled to the
-    coarser of the pulse's and the rest's median sampling intervals (or
-    coarser still, so that a window has at most ``max_samples`` points).  ``bic_n*`` and ``n_rc_supported`` are NaN / 0 (no
-    model comparison here); ``rmse_mV`` is the simulation error.
+    before the pulse to the end of the rest after it, resampled onto a grid
+    through the pulse's start (:func:`uniform_grid`) at the pulse's median
+    sampling interval (or coarser, so that a window has at most
+    ``max_samples`` points).  ``bic_n*`` and ``n_rc_supported`` are NaN / 0 (no
+    model comparison here); ``rmse_mV`` is the simulation error;
+    ``after_reversal`` marks pulses that reverse the current direction (the
+    OCV moves between hysteresis branches during them, which the ARX model
+    does not represent: their RC values are biased).
     """
     from .rc_fit import analysable_rests, relaxation_window
     ks = analysable_rests(steps)
@@ -457,9 +574,13 @@ def fit_all(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, n_rc: int = 
     t = df["test_time_second"].to_numpy(dtype=float)
     v = df["voltage_volt"].to_numpy(dtype=float)
     i = np.nan_to_num(df["current_ampere"].to_numpy(dtype=float))
+    kinds_all = steps["kind"].to_numpy().astype(str)
+    cur_all = steps["current_mean_A"].to_numpy(dtype=float)
     rows = []
     for k in ks:
         w = relaxation_window(df, steps, int(k))
+        prev_load = [j for j in range(int(k) - 2, -1, -1) if kinds_all[j] != "rest"]
+        reversal = bool(prev_load) and np.sign(cur_all[prev_load[0]]) != np.sign(w["current_A"])
         a_l = int(steps["start_row"].iloc[k - 1])
         a = max(int(steps["start_row"].iloc[k - 2]) if k >= 2 else a_l, a_l - pre_rest_samples)
         b = int(steps["stop_row"].iloc[k])
@@ -469,13 +590,14 @@ def fit_all(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, n_rc: int = 
                                "rest_s": w["rest_s"], "n_rc": n_rc}
         # grid: the coarsest typical sampling of the pulse and the rest, so that resampling never
         # interpolates voltage curvature the logger did not see
-        dts = steps["dt_median_s"].to_numpy(dtype=float)[[k - 1, k]]
+        dts = steps["dt_median_s"].to_numpy(dtype=float)[[k - 1]]
         dt_grid = float(np.nanmax(dts)) if np.isfinite(dts).any() else None
         if dt_grid is not None:
             # at most ~max_samples grid points: speed, and more signal per difference
             dt_grid = max(dt_grid, float(t[b - 1] - t[a]) / max_samples)
         try:
-            res = identify_arx(t[a:b], i[a:b], v[a:b], n_rc=n_rc, ocv_drift=ocv_drift, dt_s=dt_grid)
+            res = identify_arx(t[a:b], i[a:b], v[a:b], n_rc=n_rc, ocv_drift=ocv_drift, dt_s=dt_grid,
+                               t_origin_s=w["t_on_s"])
             msg = res.message
         except DataError as exc:
             res, msg = None, str(exc)
@@ -497,6 +619,9 @@ def fit_all(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, n_rc: int = 
             row[f"bic_n{nn}"] = np.nan
         row["n_rc_supported"] = 0
         row["dt_s"] = res.dt_s if res is not None else np.nan
+        row["after_reversal"] = reversal
+        if reversal:
+            row["message"] += "; the pulse reverses the current: the OCV hysteresis transition is not modelled"
         row["method"] = "arx"
         rows.append(row)
     return pd.DataFrame(rows)

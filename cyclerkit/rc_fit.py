@@ -686,7 +686,7 @@ def relaxation_window(df: pd.DataFrame, steps: pd.DataFrame, k: int) -> dict[str
         first += 1
     return {
         "time_s": t[first:b_r], "voltage_V": v[first:b_r], "current_A": med,
-        "pulse_duration_s": max(t_off - t_on, 1e-9), "t_edge_s": t_off,
+        "pulse_duration_s": max(t_off - t_on, 1e-9), "t_edge_s": t_off, "t_on_s": t_on,
         "dt_s": float(np.median(dt_first)) if len(dt_first) else np.nan,
         "rest_s": float(t[b_r - 1] - t_off), "load_step": k - 1,
     }

@@ -56,7 +56,7 @@ def test_one_rc_and_known_ocv(pulse):
     assert r1.tau_s[0] == pytest.approx(50.0, rel=1e-5)
     # with the OCV known the undifferenced ("plain") equation is used
     r2 = arx.identify_arx(t, i, v, n_rc=1, ocv_V=3.7)
-    assert r2.extra["mode"] == "plain"
+    assert r2.extra["form"] == "plain"
     assert r2.r_ohm[0] == pytest.approx(0.01, rel=1e-5) and r2.tau_s[0] == pytest.approx(50.0, rel=1e-5)
 
 
@@ -71,20 +71,26 @@ def test_mapping_by_hand():
     assert "complex" in msg and np.isnan(rk).all()
 
 
-def test_noisy_data_is_flagged_or_close(pulse):
-    # equation-error identification is biased by noise: R0 stays accurate, the RC pairs are either
-    # close to the truth or flagged (never silently wrong)
+def test_noise_does_not_bias_the_steiglitz_mcbride_estimate(pulse):
+    # 0.3 mV noise + 0.1 mV quantisation: plain equation-error least squares (the paper's method)
+    # fails to give an RC model, the Steiglitz-McBride refinement recovers it
     t, i = pulse
-    v = _ecm(t, i, 0.02, [0.01, 0.015], [20.0, 300.0])
+    v = _ecm(t, i, 0.02, [0.01, 0.015], [20.0, 300.0], k_V_per_Ah=0.3)
     rng = np.random.default_rng(5)
     vn = np.round((v + rng.normal(0, 0.3e-3, t.size)) / 1e-4) * 1e-4
-    res = arx.identify_arx(t, i, vn, n_rc=2)
-    assert res.r0_ohm == pytest.approx(0.02, rel=0.05)
-    if res.success:
-        assert res.tau_s[0] == pytest.approx(20.0, rel=0.5)
-    else:
-        assert np.isnan(res.tau_s).all() or min(res.r_ohm) <= 0
-        assert "interpretation" in res.message or "non-positive" in res.message
+    ls = arx.identify_arx(t, i, vn, n_rc=2, iterations=0)
+    assert not ls.success
+    sm = arx.identify_arx(t, i, vn, n_rc=2)
+    assert sm.success, sm.message
+    assert "Steiglitz-McBride" in sm.message
+    assert sm.r0_ohm == pytest.approx(0.02, rel=0.02)
+    assert sm.r_ohm == pytest.approx([0.01, 0.015], rel=0.05)
+    assert sm.tau_s == pytest.approx([20.0, 300.0], rel=0.05)
+    assert sm.rmse_mV == pytest.approx(0.3, rel=0.2)
+    # the paper's differenced form with instrumental variables: flagged rather than wrong
+    diff = arx.identify_arx(t, i, vn, n_rc=2, form="difference")
+    if not diff.success:
+        assert np.isnan(diff.tau_s).all() or "standard error" in diff.message or "RMSE" in diff.message
 
 
 def test_resampling_of_non_uniform_logging():
@@ -120,9 +126,10 @@ def test_errors():
         arx.identify_arx(t, np.r_[np.zeros(50), np.ones(50)], np.full(100, 3.7), n_rc=4)
 
 
-def test_fit_all_has_the_rc_fit_columns():
+def test_fit_all_has_the_rc_fit_columns_and_recovers_the_cell():
     cell = sy.reference_cell("nmc", capacity_Ah=3.0, thermal=False)
-    df = sy.paper_pulse_rest_test(cell, 25.0, both_directions=False, logging=sy.LoggingConfig.noiseless())
+    run = sy.paper_pulse_rest_test(cell, 25.0, both_directions=False, return_run=True)
+    df, truth = run.frame(), run.true_record()
     s = segment_steps(df)
     soc = soc_trace(df, 3.0, steps=s)
     a = arx.fit_all(df, s, soc, n_rc=2)
@@ -132,7 +139,19 @@ def test_fit_all_has_the_rc_fit_columns():
                              "n_rc_supported", "bic_n1", "r0_ohm"]) <= set(a.columns)
     assert a["step"].tolist() == r["step"].tolist()
     assert (a["method"] == "arx").all()
-    # noise-free data: where identified, the linear method agrees with the non-linear fit on R1/tau1
-    ok = a["success"].to_numpy() & a["soc"].between(0.3, 0.9).to_numpy()
-    assert ok.sum() >= 3
-    assert np.max(np.abs(a["tau1_s"][ok].to_numpy() / r["tau1_s"][ok].to_numpy() - 1)) < 0.15
+    # noisy, quantised, multi-rate logging resampled to a 2.3 s grid: the linear method is
+    # accurate on R1, R2, tau2 and rougher on tau1 (a few grid steps long)
+    rows = s.set_index("step").loc[a["step"], "stop_row"].to_numpy() - 1
+    want = cell.lookup(truth["soc"].to_numpy()[rows], 25.0)
+    ok = a["soc"].between(0.35, 0.95).to_numpy() & ~a["after_reversal"].to_numpy()
+    assert ok.sum() >= 5 and a["success"][ok].all()
+
+    def err(col):
+        return np.abs(a[col].to_numpy()[ok] / np.asarray(want[col])[ok] - 1)
+
+    assert err("r1_ohm").max() < 0.10 and err("r2_ohm").max() < 0.25 and err("tau2_s").max() < 0.25
+    assert np.median(err("r2_ohm")) < 0.05 and np.median(err("tau2_s")) < 0.05
+    assert err("tau1_s").max() < 0.35 and err("r0_ohm").max() < 0.10
+    # every row the quality gates reject is marked, none silently good
+    bad = ~a["success"].to_numpy()
+    assert all(m for m in a["message"][bad])
