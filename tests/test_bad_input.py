@@ -386,3 +386,67 @@ def test_convert_folder_reports_each_bad_file_and_converts_the_rest(tmp_path, ca
     assert len(err_lines) == 2 and all(ln.startswith("cyclerkit: error: ") for ln in err_lines)
     assert "b_empty.csv" in cap.err and "c_garbage.bin" in cap.err
     assert sorted(p.name for p in out.iterdir()) == ["a_good.txt.parquet"]
+
+
+@pytest.mark.xfail(strict=True, reason="two identical short rows (lines 6 and 16 both '5,x,5') are both dropped but "
+                   "only 'line 6' is reported: _text._invalid_line locates a rejected row by body.find(text), which "
+                   "always finds the first occurrence, and RecordMetadata.warn drops the duplicate message, so the "
+                   "user is never told that line 16 was dropped")
+def test_every_dropped_row_is_accounted_for(tmp_path):
+    lines = arbin_text(20)
+    lines.insert(5, "5,x,5")  # line 6
+    lines.insert(15, "5,x,5")  # line 16
+    df, meta = cyclerkit.read(write(tmp_path, "two_short.csv", lines))
+    assert len(df) == 20
+    joined = " | ".join(meta.warnings)
+    assert "line 6" in joined
+    assert "line 16" in joined or "2 rows" in joined, meta.warnings
+
+
+def test_line_numbers_in_a_large_file(tmp_path):
+    """~3.5 MB (several pyarrow blocks, rows read in parallel): messages still name the right lines."""
+    n = 60000
+    def row(i, v="3.7"):
+        return f"{i},09/20/2024 {i // 3600:02d}:{i % 3600 // 60:02d}:{i % 60:02d}.000,{i}.0,{i}.0,1,1,1.5,{v}"
+
+    lines = [ARBIN_HEADER] + [row(i) for i in range(1, n + 1)]
+    lines[55000] = row(55000, v="1e30")  # line 55001
+    lines.insert(50000, "7,x,7")  # line 50001
+    lines.insert(40000, ARBIN_HEADER)  # line 40001
+    df, meta = cyclerkit.read(write(tmp_path, "large.csv", lines))
+    assert len(df) == n
+    np.testing.assert_array_equal(df["test_time_second"], np.arange(1.0, n + 1))
+    joined = " | ".join(meta.warnings)
+    assert "line 40001: repeated header" in joined
+    assert "line 50002: row has 3 fields" in joined  # 50001 + the header inserted above it
+    assert "Voltage (V)" in joined  # its line: see test_value_warning_lines_after_skipped_lines
+    assert np.isnan(df["voltage_volt"].iloc[54999])
+
+
+@pytest.mark.xfail(strict=True, reason="value warnings (absurd / NaN values, time order) name first_line + row "
+                   "index, ignoring the blank, dropped and repeated-header lines above the row: with one such line "
+                   "before it, a 1e30 V on line 9 is reported 'at line 8' (Maccor exports with a blank line after the "
+                   "header are off by one in every value warning)")
+@pytest.mark.parametrize("skipped", ["", "3,x,3", ARBIN_HEADER], ids=["blank", "short_row", "repeated_header"])
+def test_value_warning_lines_after_skipped_lines(tmp_path, skipped):
+    lines = arbin_text(10, r7=arbin_row(7, 7.0, v="1e30"))  # line 8
+    lines.insert(3, skipped)  # line 4: the 1e30 moves to line 9
+    df, meta = cyclerkit.read(write(tmp_path, "skipped.csv", lines))
+    assert len(df) == 10
+    w = [w for w in meta.warnings if "Voltage (V)" in w]
+    assert w and "line 9" in w[0], meta.warnings
+
+
+@pytest.mark.xfail(strict=True, reason="an invalid last timestamp ('09/20/2024 08:61:03.000' on line 4) raises "
+                   "ParseError \"timestamp '09/20/2024 08:00:01.000' matches none of the formats [...]\": the message "
+                   "names the first (valid) timestamp and no line; _record._datetime_to_unix parses first and last "
+                   "together and parse_datetime reports the first")
+def test_bad_last_timestamp_is_named(tmp_path):
+    lines = arbin_text(2) + ["3,09/20/2024 08:61:03.000,3.0,3.0,1,1,1.5,3.6"]
+    p = write(tmp_path, "bad_stamp.csv", lines)
+    try:
+        df, meta = cyclerkit.read(p)
+        text = " | ".join(meta.warnings)
+    except CyclerkitError as exc:
+        text = str(exc)
+    assert "08:61:03" in text and "line 4" in text, text

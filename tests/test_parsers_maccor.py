@@ -541,3 +541,16 @@ def test_utf8_bom_and_crlf(tmp_path):
     assert meta.format == "maccor_txt"
     np.testing.assert_array_equal(df["current_ampere"], [-0.5, 0.25])
     np.testing.assert_array_equal(df["voltage_volt"], [3.7, 3.8])
+
+
+@pytest.mark.parametrize("name,line", [("maccor_test_file_4267-66-6519.041", 14), ("maccor_001.txt", 6708)])
+def test_repeated_test_time_warning_names_the_file_line(name, line):
+    """The first repeated TestTime, found by the test in the raw file, is the line the warning names."""
+    spec = SPECS[name]
+    r = raw(name)
+    col = r.col(spec.time_col)
+    k = next(i for i in range(1, len(col)) if col[i] == col[i - 1])
+    assert spec.header_line + 1 + k == line
+    _, meta = parsed(name)
+    w = [w for w in meta.warnings if "repeats" in w]
+    assert w and f"line {line}" in w[0] and "file order" in w[0], meta.warnings
