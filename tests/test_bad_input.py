@@ -450,3 +450,16 @@ def test_bad_last_timestamp_is_named(tmp_path):
     except CyclerkitError as exc:
         text = str(exc)
     assert "08:61:03" in text and "line 4" in text, text
+
+
+@pytest.mark.xfail(strict=True, reason="for a missing state / mode column the message reads \"it lacks  (a column "
+                   "like 'Mode')\": the internal target '_state' is turned into an empty name by "
+                   "target.split('_')[0] in parsers._closest and _text's forced-format message")
+@pytest.mark.parametrize("forced", [None, "bitrode_csv"])
+def test_missing_state_column_is_named(tmp_path, forced):
+    lines = ["Exclude,Time(s),Cycle,Loop,Step,StepTime(s),Current(A),Voltage(V),Power(W),Capacity(Ah),Energy(Wh),Data",
+             "No,1,1,1,1,1,2,4,8,0,0,", "No,2,1,1,1,2,-2,4,-8,0,0,"]
+    err = read_error(write(tmp_path, "no_mode.csv", lines), format=forced)
+    msg = str(err)
+    assert "Mode" in msg
+    assert "lacks  " not in msg and "lacks (" not in msg, msg
