@@ -458,9 +458,6 @@ def _can_read_res() -> bool:
 
 @needs_info
 @pytest.mark.skipif(not _can_read_res(), reason="galvani / mdbtools not installed")
-@pytest.mark.xfail(strict=True, reason="a corrupt Arbin .res (Jet magic + zeros): mdbtools, run by galvani, writes "
-                   "4 lines ('Reading version number...', 'offset 4096 is beyond EOF', ...) straight to stderr and "
-                   "the message ends in an empty reason ('arbin_res: the galvani reader failed: ')")
 def test_cli_info_corrupt_res_is_one_line_error(tmp_path, capfd):
     from cyclerkit.cli import main
     p = _write(tmp_path / "corrupt.res", b"\x00\x01\x00\x00Standard Jet DB" + b"\x00" * 200)

@@ -11,6 +11,7 @@ layouts as the text exports, so units, sign and checks are shared.
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import datetime as _dt
 import sqlite3
@@ -123,6 +124,28 @@ def _read_mpr(path: Path, tz: str):
     return df, meta
 
 
+@contextlib.contextmanager
+def _captured_stderr():
+    """Capture what child programs (mdbtools) write to file descriptor 2, so
+    a damaged file gives one clean message instead of stray lines."""
+    import os
+    import sys
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile(mode="w+b") as buf:
+        os.dup2(buf.fileno(), 2)
+
+        def lines() -> list[str]:
+            buf.seek(0)
+            return [ln.strip() for ln in buf.read().decode("utf-8", "replace").splitlines() if ln.strip()][:3]
+        try:
+            yield lines
+        finally:
+            sys.stderr.flush()
+            os.dup2(saved, 2)
+            os.close(saved)
+
+
 def _read_res(path: Path, tz: str):
     import shutil
 
@@ -134,7 +157,13 @@ def _read_res(path: Path, tz: str):
                          "mdbtools); or export CSV/XLSX from MITS Pro")
     with tempfile.TemporaryDirectory() as tmp:
         db = Path(tmp) / "res.sqlite"
-        res2sqlite.convert_arbin_to_sqlite(str(path), str(db))
+        with _captured_stderr() as captured:
+            try:
+                res2sqlite.convert_arbin_to_sqlite(str(path), str(db))
+            except Exception as exc:
+                detail = (str(exc) or type(exc).__name__) + "; " + " / ".join(captured())
+                raise ParseError(str(path), f"not a readable Arbin .res database (mdbtools: {detail.strip('; ')})"
+                                 ) from None
         con = sqlite3.connect(db)
         try:
             data = pd.read_sql_query("SELECT * FROM Channel_Normal_Table ORDER BY Test_ID, Data_Point", con)
