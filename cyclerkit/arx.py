@@ -185,7 +185,7 @@ def _design(y: np.ndarray, u: np.ndarray, n: int, mode: str, y_inst: np.ndarray 
     if m - start <= 2 * n + 4:
         raise DataError(f"{m} samples are too few for a {n}-RC ARX identification")
     cols = [-out[start - j:m - j] for j in range(1, n + 1)]
-    cols += [ins[0][start - j:m - j] for j in range(0, lags_u)]
+    cols += [ins[0][start - j:m - j] for j in range(lags_u)]
     return np.column_stack(cols), tgt[start:m], start
 
 
@@ -255,7 +255,7 @@ def _design_level(y: np.ndarray, u: np.ndarray, one: np.ndarray, q: np.ndarray |
     if m - n <= 2 * n + 5:
         raise DataError(f"{m} samples are too few for a {n}-RC ARX identification")
     cols = [-y[n - j:m - j] for j in range(1, n + 1)]
-    cols += [u[n - j:m - j] for j in range(0, n + 1)]
+    cols += [u[n - j:m - j] for j in range(n + 1)]
     cols.append(one[n:])
     if q is not None:
         q = np.atleast_2d(q.T).T if q.ndim == 1 else q
@@ -394,8 +394,10 @@ def identify_arx(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarra
             a_k = np.concatenate(([1.0], theta[:n_rc]))
             if not _stable(a_k):
                 break
-            f = lambda x: signal.lfilter([1.0], a_k, x)  # noqa: E731
-            Pf, Yf = design(f(y), f(i), f(one), signal.lfilter([1.0], a_k, qq, axis=0) if qq is not None else None)
+            def f(x, a_k=a_k):
+                return signal.lfilter([1.0], a_k, x, axis=0)
+
+            Pf, Yf = design(f(y), f(i), f(one), f(qq) if qq is not None else None)
             th = np.linalg.lstsq(Pf / scale, Yf, rcond=None)[0] / scale
             if not np.all(np.isfinite(th)):
                 break
@@ -412,9 +414,9 @@ def identify_arx(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarra
     except np.linalg.LinAlgError:
         cov = np.full((len(theta), len(theta)), np.nan)
     try:
-        a, b, c0, c1 = _theta_to_ab(theta, n_rc, form_used, drift, dt)
+        a, b, _c0, c1 = _theta_to_ab(theta, n_rc, form_used, drift, dt)
     except np.linalg.LinAlgError:
-        a, b, c0, c1 = np.concatenate(([1.0], theta[:n_rc])), np.full(n_rc + 1, np.nan), np.nan, 0.0
+        a, b, c1 = np.concatenate(([1.0], theta[:n_rc])), np.full(n_rc + 1, np.nan), 0.0
     r0, rk, tau, poles, msg = map_arx(a, b, dt)
     # delta-method standard errors of (R0, R_k, tau_k)
     names = ["r0"] + [f"r{k + 1}" for k in range(n_rc)] + [f"tau{k + 1}" for k in range(n_rc)]

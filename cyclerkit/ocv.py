@@ -133,7 +133,7 @@ def ocv_points(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, *, min_re
 
 
 def _extrapolated_ocv(df: pd.DataFrame, steps: pd.DataFrame, k: int, prev_fit):
-    from .rc_fit import relaxation_window, fit_relaxation
+    from .rc_fit import fit_relaxation, relaxation_window
     try:
         w = relaxation_window(df, steps, k)
         fit = fit_relaxation(w["time_s"], w["voltage_V"], current_A=w["current_A"],

@@ -260,9 +260,7 @@ def _at_bound(params: lmfit.Parameters, names: list[str]) -> list[str]:
         p = params[nm]
         lo, hi, x = p.min, p.max, p.value
         if nm.startswith("tau"):
-            if np.isfinite(lo) and lo > 0 and abs(np.log(x / lo)) < 10 * BOUND_TOL:
-                out.append(nm)
-            elif np.isfinite(hi) and abs(np.log(hi / x)) < 10 * BOUND_TOL:
+            if np.isfinite(lo) and lo > 0 and abs(np.log(x / lo)) < 10 * BOUND_TOL or np.isfinite(hi) and abs(np.log(hi / x)) < 10 * BOUND_TOL:
                 out.append(nm)
         else:
             span = (hi - lo) if np.isfinite(hi) and np.isfinite(lo) else max(abs(x), 1e-12)
@@ -530,7 +528,7 @@ def fit_pulse_rest(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndar
     t_all, i_all, v_all = t_all[ok], i_all[ok], v_all[ok]
     if len(t_all) < 2 * n_rc + 6:
         raise DataError(f"the pulse + rest window has {len(t_all)} samples: too few for {n_rc} RC pairs")
-    levels, t_change, seg = piecewise_current(t_all, i_all)
+    levels, t_change, _ = piecewise_current(t_all, i_all)
     if len(levels) < 2 or np.max(np.abs(levels)) < 1e-9:
         raise DataError("the window has no current step: a pulse + rest fit needs a pulse")
     t0 = t_all[0]

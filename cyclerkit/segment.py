@@ -356,7 +356,6 @@ def segment_steps(df: pd.DataFrame, *, rest_current_A: float | None = None,
     kind = np.empty(len(starts), dtype=object)
     rest = np.abs(mean_i) <= rest_tol
     charge_sign = mean_i > 0
-    rel_std = std_i / np.maximum(np.abs(mean_i), 1e-12)
     sign_change = (min_i < -rest_tol) & (max_i > rest_tol)
     v_tol = np.maximum(3e-3, 1e-3 * np.abs(md))
     cv = (~rest) & (nd >= cfg.min_samples) & (sd < v_tol) & (i_end < 0.7 * max_abs_i) & ~sign_change
@@ -536,7 +535,6 @@ def detect_protocol(steps: pd.DataFrame, *, long_rest_s: float = 600.0) -> Proto
             return info
     if npr >= 2:
         info.kind = "hppc"
-        moves = info.n_cc_moves + n_gap_moves
         info.notes.append(f"{npr} pulses followed by rests; SOC moved between pulse sets by "
                           f"{info.n_cc_moves} CC steps and {n_gap_moves} gaps in the record")
         return info

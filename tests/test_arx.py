@@ -4,8 +4,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from cyclerkit import arx
-from cyclerkit import rc_fit
+from cyclerkit import arx, rc_fit
 from cyclerkit import synthetic as sy
 from cyclerkit.errors import DataError
 from cyclerkit.segment import segment_steps

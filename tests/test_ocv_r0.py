@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
-
 from conftest import shared_file
+
 from cyclerkit import synthetic as sy
 from cyclerkit.errors import DataError
 from cyclerkit.ocv import ocv_points, ocv_table
@@ -46,7 +46,7 @@ def test_ocv_points_match_true_branch_ocv(paper):
 
 
 def test_ocv_table_branches_mean_and_hysteresis(paper):
-    cell, df, truth, s, soc = paper
+    cell, df, _, s, soc = paper
     tab = ocv_table(ocv_points(df, s, soc))
     assert list(tab.columns) == ["soc", "ocv_discharge_V", "ocv_charge_V", "ocv_V", "hysteresis_mV"]
     both = tab[np.isfinite(tab["hysteresis_mV"]) & (tab["soc"] > 0.15) & (tab["soc"] < 0.85)]

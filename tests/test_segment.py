@@ -6,8 +6,8 @@ import time
 import numpy as np
 import pandas as pd
 import pytest
-
 from conftest import shared_file
+
 from cyclerkit import synthetic as sy
 from cyclerkit.errors import DataError
 from cyclerkit.segment import detect_protocol, interval_charge_Ah, segment_steps

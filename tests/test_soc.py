@@ -4,8 +4,8 @@ from __future__ import annotations
 import numpy as np
 import pandas as pd
 import pytest
-
 from conftest import shared_file
+
 from cyclerkit import synthetic as sy
 from cyclerkit.errors import DataError
 from cyclerkit.segment import segment_steps
