@@ -388,10 +388,6 @@ def test_convert_folder_reports_each_bad_file_and_converts_the_rest(tmp_path, ca
     assert sorted(p.name for p in out.iterdir()) == ["a_good.txt.parquet"]
 
 
-@pytest.mark.xfail(strict=True, reason="two identical short rows (lines 6 and 16 both '5,x,5') are both dropped but "
-                   "only 'line 6' is reported: _text._invalid_line locates a rejected row by body.find(text), which "
-                   "always finds the first occurrence, and RecordMetadata.warn drops the duplicate message, so the "
-                   "user is never told that line 16 was dropped")
 def test_every_dropped_row_is_accounted_for(tmp_path):
     lines = arbin_text(20)
     lines.insert(5, "5,x,5")  # line 6
@@ -423,10 +419,6 @@ def test_line_numbers_in_a_large_file(tmp_path):
     assert np.isnan(df["voltage_volt"].iloc[54999])
 
 
-@pytest.mark.xfail(strict=True, reason="value warnings (absurd / NaN values, time order) name first_line + row "
-                   "index, ignoring the blank, dropped and repeated-header lines above the row: with one such line "
-                   "before it, a 1e30 V on line 9 is reported 'at line 8' (Maccor exports with a blank line after the "
-                   "header are off by one in every value warning)")
 @pytest.mark.parametrize("skipped", ["", "3,x,3", ARBIN_HEADER], ids=["blank", "short_row", "repeated_header"])
 def test_value_warning_lines_after_skipped_lines(tmp_path, skipped):
     lines = arbin_text(10, r7=arbin_row(7, 7.0, v="1e30"))  # line 8

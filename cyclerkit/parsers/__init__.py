@@ -165,7 +165,7 @@ def _closest(head, pool) -> str:
     if best is None:
         return ""
     n, lay, i, missing = best
-    what = ", ".join(f"{c.target.split('_')[0]} (a column like {c.label!r})" for c in missing)
+    what = ", ".join(f"{c.quantity_name} (a column like {c.label!r})" for c in missing)
     return f"; closest: {lay.name} (header on line {i + 1}, {n} columns recognised) but it lacks {what}"
 
 

@@ -95,6 +95,13 @@ class Column:
     required: bool = False
 
     @property
+    def quantity_name(self) -> str:
+        """Plain words for the target (``voltage``, ``state / mode column``)."""
+        special = {"_state": "state / mode column", "_datetime": "timestamp", "_exclude": "Exclude column",
+                   "test_time_second": "test time"}
+        return special.get(self.target, self.target.strip("_").split("_")[0])
+
+    @property
     def label(self) -> str:
         """A readable example header for messages (``Voltage (V)``)."""
         return describe_pattern(self.patterns[0]) + (f" ({self.unit})" if self.unit and "(?P<unit" not in

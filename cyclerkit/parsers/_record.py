@@ -232,7 +232,7 @@ def _step_type_from_states(code: np.ndarray) -> pd.Categorical:
 
 def build_record(cols: dict[str, SourceColumn], layout: Layout, meta: RecordMetadata, *,
                  tz: str = "UTC", first_line: int = 1, line_numbers: np.ndarray | None = None,
-                 date_hint: _dt.date | None = None) -> pd.DataFrame:
+                 date_hint: _dt.date | None = None, line_of: Callable[[int], int] | None = None) -> pd.DataFrame:
     """Convert mapped source columns to the canonical DataFrame.
 
     Parameters
@@ -252,7 +252,7 @@ def build_record(cols: dict[str, SourceColumn], layout: Layout, meta: RecordMeta
         Date of the test from the preamble, for time-only timestamps.
     """
     path = meta.source_path
-    line_of = _line_mapper(first_line, line_numbers)
+    line_of = line_of or _line_mapper(first_line, line_numbers)
     out: dict[str, object] = {}
 
     missing = [t for t in ("voltage_volt", "current_ampere") if t not in cols]
@@ -421,11 +421,12 @@ def _datetime_to_unix(sc: SourceColumn, layout: Layout, meta: RecordMetadata, tz
         meta.conversions.append(f"'{sc.header}' holds times only: date {date_hint.isoformat()} taken from the preamble")
     if test_time is not None and np.isfinite(test_time).any():
         i0, i1 = int(idx[0]), int(idx[-1])
-        ends, fmt = parse_datetime(np.array([value(i0), value(i1)], dtype=object), formats,
-                                   path=path, column=sc.header)
-        if ends.isna().any():
-            raise ParseError(path, f"cannot parse timestamp {value(i0)!r} with format {fmt!r}",
-                             line=line_of(i0), column=sc.header)
+        first, fmt = parse_datetime(np.array([value(i0)], dtype=object), formats, path=path, column=sc.header)
+        last = pd.to_datetime(pd.Series([value(i1)]), format=fmt, errors="coerce")
+        if last.isna().any():
+            raise ParseError(path, f"timestamp {value(i1)!r} does not match the format {fmt!r} of the first "
+                             f"timestamp {value(i0)!r}", line=line_of(i1), column=sc.header)
+        ends = pd.DatetimeIndex([first[0], last.iloc[0]])
         u = to_unix(ends, tz)
         t0 = u[0] - test_time[i0]
         drift = (u[1] - u[0]) - (test_time[i1] - test_time[i0])
@@ -494,7 +495,7 @@ def check_values(arrays: dict, meta: RecordMetadata, line_of: Callable[[int], in
             if absurd:
                 what.append(f"{absurd} beyond +-{limit:g} {unit}")
             meta.warn(f"column '{meta.column_map.get(col, col)}': {' and '.join(what)} values "
-                      f"(first at line {line_of(k)}: {x[k]!r}); set to NaN")
+                      f"(first at line {line_of(k)}: {float(x[k])!r}); set to NaN")
             x = x.copy()
             x[bad] = np.nan
             arrays[col] = x

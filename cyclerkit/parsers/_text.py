@@ -260,8 +260,8 @@ def read_delimited(path: str | Path, layout: Layout, *, tz: str = "UTC", head: H
         meta.conversions.append(f"data rows have {nfields} of {len(header.headers)} header fields: the trailing "
                                 "header columns are empty" + (f" (lost: {lost})" if lost else ""))
 
-    table, dropped = _read_body(source, sample, names, mapping, layout, header.delimiter, path, first_line,
-                                head.encoding, line_numbers, header.headers)
+    table, dropped, line_of = _read_body(source, sample, names, mapping, layout, header.delimiter, path,
+                                         first_line, head.encoding, line_numbers, header.headers)
     for msg in dropped:
         meta.warn(msg)
     if table.num_rows == 0:
@@ -282,7 +282,7 @@ def read_delimited(path: str | Path, layout: Layout, *, tz: str = "UTC", head: H
     if line_numbers is not None and len(line_numbers) != table.num_rows:
         line_numbers = None
     df = build_record(cols, layout, meta, tz=tz, first_line=first_line, line_numbers=line_numbers,
-                      date_hint=date_hint)
+                      date_hint=date_hint, line_of=None if line_numbers is not None else line_of)
     if meta.start_time_utc is None and "start_time_local" in meta.extra:
         from ._record import to_unix
         local = pd.DatetimeIndex([pd.Timestamp(meta.extra["start_time_local"])])
@@ -368,6 +368,7 @@ def _read_body(source, sample: bytes, names: list[str], mapping: dict, layout: L
                                     strings_can_be_null=True, decimal_point=decimal, quoted_strings_can_be_null=True)
 
     dropped: list[str] = []
+    slow_line_of = None
     if not sample.strip():
         raise ParseError(path, f"no data rows after the header on line {first_line - 1}")
     try:
@@ -379,13 +380,15 @@ def _read_body(source, sample: bytes, names: list[str], mapping: dict, layout: L
             raise ParseError(path, f"no data rows after the header on line {first_line - 1}") from None
         # slow path: everything as text, then find the offending cells
         invalid.clear()
-        table, dropped = _read_body_as_text(body_bytes(), names, include, types, read_opts, parse_opts, convert,
-                                            path, first_line, line_numbers, headers, decimal, invalid)
+        table, dropped, slow_line_of = _read_body_as_text(body_bytes(), names, include, types, read_opts,
+                                                          parse_opts, convert, path, first_line, line_numbers,
+                                                          headers, decimal, invalid)
     if invalid:
         body = body_bytes()
         last_text = body.rstrip().rsplit(b"\n", 1)[-1].rstrip(b"\r").decode("latin-1", "replace")
+        cursor = 0
         for number, text in invalid[:20]:
-            lineno = _invalid_line(body, number, text, first_line, line_numbers)
+            lineno, cursor = _invalid_line(body, number, text, first_line, line_numbers, cursor)
             where = f"line {lineno}" if lineno else "a line"
             nf = len(text.split(delimiter))
             is_last = bool(text.strip()) and last_text.strip() == text.strip()
@@ -406,7 +409,9 @@ def _read_body(source, sample: bytes, names: list[str], mapping: dict, layout: L
             lineno = first_line + body.count(b"\n")
             dropped.append(f"line {lineno}: the last line has no line terminator and its last field is shorter "
                            "than in the rows before: it may be cut off mid-row (its values were kept: check them)")
-    return table, dropped
+    if slow_line_of is not None:
+        return table, dropped, slow_line_of
+    return table, dropped, LazyLineMapper(body_bytes, first_line, list(invalid))
 
 
 def _last_field_short(body: bytes, delimiter: str) -> bool:
@@ -434,17 +439,21 @@ def _ends_with_newline(path: str) -> bool:
         return fh.read(1) == b"\n"
 
 
-def _invalid_line(body: bytes, number, text: str, first_line: int, line_numbers) -> int | None:
+def _invalid_line(body: bytes, number, text: str, first_line: int, line_numbers,
+                  start: int = 0) -> tuple[int | None, int]:
     """File line of a row pyarrow rejected (its row number is unknown when
-    reading in parallel: find the text)."""
+    reading in parallel: find the text, searching on from *start* so that
+    identical rows get their own lines); returns ``(line, next start)``."""
+    nxt = start
     if number:
         lineno = first_line + number - 1
     else:
-        pos = body.find(text.encode("utf-8", "replace")[:200])
+        pos = body.find(text.encode("utf-8", "replace")[:200], start)
         lineno = first_line + body.count(b"\n", 0, pos) if pos >= 0 else None
+        nxt = pos + 1 if pos >= 0 else start
     if line_numbers is not None and lineno is not None and 0 <= lineno - first_line < len(line_numbers):
         lineno = int(line_numbers[lineno - first_line])
-    return lineno
+    return lineno, nxt
 
 
 def _append_row(table: pa.Table, text: str, delimiter: str, names: list[str], include: list[str], types: dict,
@@ -499,7 +508,7 @@ def _read_body_as_text(body, names, include, types, read_opts, parse_opts, conve
             r = int(np.flatnonzero(bad & ~is_hdr)[0])
             first_bad = (r, k, str(s.iloc[r]))
         series[k] = num.to_numpy("float64", na_value=np.nan)
-    skipped = {_invalid_line(body, num, text, first_line, None) for num, text in invalid}
+    skipped = _skipped_lines(body, invalid, first_line)
     line_of = (lambda r: int(line_numbers[r])) if line_numbers is not None else _exact_line_mapper(
         body, first_line, skipped)
     dropped = []
@@ -523,7 +532,34 @@ def _read_body_as_text(body, names, include, types, read_opts, parse_opts, conve
             arrays[k] = pa.array(series[k][keep])
         else:
             arrays[k] = pa.array(table.column(k).to_numpy(zero_copy_only=False)[keep])
-    return pa.table(arrays), dropped
+    kept = np.flatnonzero(keep)
+    return pa.table(arrays), dropped, (lambda r: line_of(int(kept[r])))
+
+
+def _skipped_lines(body: bytes, invalid, first_line: int) -> set[int]:
+    out, cursor = set(), 0
+    for num, text in invalid:
+        line, cursor = _invalid_line(body, num, text, first_line, None, cursor)
+        if line is not None:
+            out.add(line)
+    return out
+
+
+class LazyLineMapper:
+    """Row index -> file line, exact even where blank lines or dropped rows
+    sit above the row.  The body is scanned only when a message needs a line
+    number (error and warning paths)."""
+
+    def __init__(self, body_bytes, first_line: int, invalid):
+        self._body_bytes, self.first_line, self._invalid = body_bytes, first_line, invalid
+        self._map = None
+
+    def __call__(self, row: int) -> int:
+        if self._map is None:
+            body = self._body_bytes()
+            self._map = _exact_line_mapper(body, self.first_line, _skipped_lines(body, self._invalid,
+                                                                                  self.first_line))
+        return self._map(row)
 
 
 def _exact_line_mapper(body: bytes, first_line: int, skipped: set | None = None):

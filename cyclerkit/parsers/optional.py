@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import io
 import datetime as _dt
 import sqlite3
 import tempfile
@@ -157,7 +158,7 @@ def _read_res(path: Path, tz: str):
                          "mdbtools); or export CSV/XLSX from MITS Pro")
     with tempfile.TemporaryDirectory() as tmp:
         db = Path(tmp) / "res.sqlite"
-        with _captured_stderr() as captured:
+        with _captured_stderr() as captured, contextlib.redirect_stdout(io.StringIO()):
             try:
                 res2sqlite.convert_arbin_to_sqlite(str(path), str(db))
             except Exception as exc:
