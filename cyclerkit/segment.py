@@ -15,7 +15,8 @@ Classification rules (``kind``)
 -------------------------------
 ``rest``
     mean ``|current|`` below the rest threshold (``rest_current_A``; default
-    ``max(0.5 % of the largest |current|, min(3 x the current resolution, 2 %))``).
+    ``max(0.5 % of the largest |current|, min(3 x the current resolution, 2 %),
+    min(4 x the current noise at rest, 2 %))``).
 ``cv_charge`` / ``cv_discharge``
     the current decays to below 70 % of its peak while the voltage is nearly
     constant (standard deviation below ``max(3 mV, 0.1 %)`` over the rows where
@@ -76,6 +77,20 @@ def current_resolution_A(current_A: np.ndarray) -> float:
     d = np.diff(u)
     d = d[d > 1e-9]
     return float(d.min()) if len(d) else 0.0
+
+
+def current_noise_A(current_A: np.ndarray, max_abs_A: float | None = None) -> float:
+    """Robust estimate of the current noise (A, one sigma) from consecutive
+    differences of the near-zero samples (|I| < 5 % of the largest):
+    ``1.4826 * median(|dI|) / sqrt(2)``; 0 when there are too few."""
+    x = np.asarray(current_A[: 200_000], dtype=float)
+    m = float(np.max(np.abs(x))) if max_abs_A is None else float(max_abs_A)
+    low = np.abs(x) < 0.05 * m
+    both = low[1:] & low[:-1]
+    d = np.abs(np.diff(x))[both]
+    if len(d) < 20:
+        return 0.0
+    return float(1.4826 * np.median(d) / np.sqrt(2.0))
 
 
 def gap_mask(time_s: np.ndarray, *, gap_factor: float = 20.0, gap_min_s: float = 30.0) -> np.ndarray:
@@ -177,7 +192,13 @@ def _boundaries_from_current(i: np.ndarray, v: np.ndarray, rest_tol: float, step
     current and from entering/leaving rest.  A drop of |current| at constant
     voltage (a CV decay logged coarsely) is not a boundary."""
     di = np.abs(np.diff(i))
-    resting = np.abs(i) <= rest_tol
+    # a single sample above the rest threshold between resting neighbours is noise, not a step;
+    # edges stay on their sample
+    loaded = np.abs(i) > rest_tol
+    if len(loaded) >= 3:
+        nb = np.r_[False, loaded[:-1]] | np.r_[loaded[1:], False]
+        loaded &= nb
+    resting = ~loaded
     cv_decay = (np.sign(i[1:]) == np.sign(i[:-1])) & (np.abs(i[1:]) < np.abs(i[:-1])) & \
         (np.abs(np.diff(v)) < v_flat_V)
     change = ((di > step_tol) & ~cv_decay) | (resting[1:] != resting[:-1])
@@ -260,7 +281,8 @@ def segment_steps(df: pd.DataFrame, *, rest_current_A: float | None = None,
         and capacity columns).
     rest_current_A : float, optional
         |current| (A) below which a step is a rest.  Default: ``max(0.5 % of
-        max |current|, 3 x current resolution)``.
+        max |current|, 3 x current resolution, 4 x current noise)`` (the last
+        two capped at 2 %).
     config : SegmentConfig, optional
         Other thresholds (pulse length, tolerances).
 
@@ -291,10 +313,12 @@ def segment_steps(df: pd.DataFrame, *, rest_current_A: float | None = None,
     res = current_resolution_A(finite_i)
     # the resolution term matters only when it is small (a current logged in few distinct levels
     # makes the "resolution" the spacing of those levels)
+    noise = current_noise_A(finite_i, max_abs)
     rest_tol = cfg.rest_current_A if cfg.rest_current_A is not None else \
-        max(0.005 * max_abs, min(3 * res, 0.02 * max_abs), 1e-9)
+        max(0.005 * max_abs, min(3 * res, 0.02 * max_abs), min(4 * noise, 0.02 * max_abs), 1e-9)
     i_range = float(finite_i.max() - finite_i.min())
-    step_tol = max(cfg.step_tol_fraction * i_range, min(5 * res, 0.1 * i_range), 1e-9)
+    step_tol = max(cfg.step_tol_fraction * i_range, min(5 * res, 0.1 * i_range), min(6 * noise, 0.1 * i_range),
+                   1e-9)
 
     dq, gaps, _src = interval_charge_Ah(df, gap_factor=cfg.gap_factor, gap_min_s=cfg.gap_min_s)
     charge_span = float(np.ptp(np.concatenate(([0.0], np.cumsum(dq))))) if n > 1 else 0.0
@@ -307,6 +331,14 @@ def segment_steps(df: pd.DataFrame, *, rest_current_A: float | None = None,
     else:
         starts = _boundaries_from_current(finite_i, v, rest_tol, step_tol)
         starts = _merge_fragments(starts, n, finite_i, t, cfg.min_samples, rest_tol)
+        # neighbouring detected segments that are both rests are one rest
+        if len(starts) > 1:
+            stops_ = np.append(starts[1:], n)
+            c_ = np.concatenate(([0.0], np.cumsum(np.abs(finite_i))))
+            is_rest = (c_[stops_] - c_[starts]) / (stops_ - starts) <= rest_tol
+            keep = np.ones(len(starts), dtype=bool)
+            keep[1:] = ~(is_rest[1:] & is_rest[:-1])
+            starts = starts[keep]
     forced = np.flatnonzero(gap_with_charge) + 1
     starts = np.unique(np.concatenate((starts, forced)))
     stops = np.append(starts[1:], n)

@@ -161,3 +161,20 @@ def test_real_r0_anchors():
     one_c = rp[(rp["edge"] == "on") & (rp["current_A"].abs().between(2.8, 3.0)) & rp["soc"].between(0.4, 0.6)]
     assert len(one_c) >= 1
     assert one_c["r0_ohm"].median() == pytest.approx(20.7e-3, rel=0.05)
+
+
+def test_real_lg_m50_misaligned_pulses():
+    # LG M50 (WMG): the 2nd sample of a pulse has I = 0 but the loaded voltage; R0 from the rest
+    # sample to the first sample with |I| > half the step: median of the six 25 degC cells ~28.8 mOhm
+    import cyclerkit
+    path = shared_file("real_pulse_data", "lgm50_wmg_pulse", "LGM50_5Ah_Pulse.mat")
+    vals = []
+    for cell_no in range(1, 7):
+        df, _ = cyclerkit.read(path, record=f"LGM50_5Ah_Pulse/T25/SoC5/Cell{cell_no}/data")
+        r = r0_points(df, segment_steps(df), np.full(len(df), 0.5))
+        on = r[r["edge"] == "on"].iloc[0]
+        assert on["direction"] == "discharge" and on["current_A"] == pytest.approx(-7.5, abs=0.05)
+        assert on["sample_delay_s"] < 0.3
+        vals.append(on["r0_ohm"])
+    assert np.median(vals) == pytest.approx(28.8e-3, rel=0.03)
+    assert 25e-3 < min(vals) and max(vals) < 33e-3

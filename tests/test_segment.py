@@ -6,6 +6,8 @@ import time
 import numpy as np
 import pandas as pd
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from conftest import shared_file
 
 from cyclerkit import synthetic as sy
@@ -137,3 +139,32 @@ def test_real_nissan_hppc_segments():
     assert len(long_rests) == 10
     assert (s["kind"] == "pulse_discharge").sum() == 10           # 30 A, 30 s pulses
     assert s.loc[s["kind"] == "pulse_discharge", "current_mean_A"].to_numpy() == pytest.approx(-30.0, abs=0.05)
+
+
+@settings(max_examples=30, deadline=None)
+@given(st.lists(st.tuples(st.integers(5, 400), st.sampled_from([-3.0, -1.0, -0.5, 0.5, 1.0, 2.0])),
+                min_size=1, max_size=8),
+       st.integers(0, 2 ** 31 - 1))
+def test_property_rest_separated_cc_steps_are_recovered(parts, seed):
+    # any sequence of CC steps separated by rests: every boundary and kind is found, and the
+    # step charges add up to the integrated current
+    rng = np.random.default_rng(seed)
+    cur, starts = [np.zeros(20)], []
+    n = 20
+    for length, level in parts:
+        starts += [n, n + length]
+        cur += [np.full(length, level), np.zeros(30)]
+        n += length + 30
+    i = np.concatenate(cur) + rng.normal(0, 2e-3, n)
+    v = 3.7 + 0.02 * i + rng.normal(0, 2e-4, n)
+    df = pd.DataFrame({"test_time_second": np.arange(n, dtype=float), "voltage_volt": v, "current_ampere": i})
+    s = segment_steps(df)
+    assert s["start_row"].tolist() == [0] + starts
+    kinds = s["kind"].tolist()
+    assert kinds[0::2] == ["rest"] * (len(parts) + 1)
+    for (length, level), kind in zip(parts, kinds[1::2]):
+        assert kind == ("pulse_" if length < 300 else "cc_") + ("charge" if level > 0 else "discharge")
+    total = float(np.sum(0.5 * (i[1:] + i[:-1])) / 3600.0)
+    inner = s["charge_Ah"].sum()
+    edges = float(np.sum(0.5 * (i[s["start_row"].to_numpy()[1:]] + i[s["start_row"].to_numpy()[1:] - 1])) / 3600)
+    assert inner + edges == pytest.approx(total, abs=1e-9)
