@@ -429,10 +429,6 @@ def test_value_warning_lines_after_skipped_lines(tmp_path, skipped):
     assert w and "line 9" in w[0], meta.warnings
 
 
-@pytest.mark.xfail(strict=True, reason="an invalid last timestamp ('09/20/2024 08:61:03.000' on line 4) raises "
-                   "ParseError \"timestamp '09/20/2024 08:00:01.000' matches none of the formats [...]\": the message "
-                   "names the first (valid) timestamp and no line; _record._datetime_to_unix parses first and last "
-                   "together and parse_datetime reports the first")
 def test_bad_last_timestamp_is_named(tmp_path):
     lines = arbin_text(2) + ["3,09/20/2024 08:61:03.000,3.0,3.0,1,1,1.5,3.6"]
     p = write(tmp_path, "bad_stamp.csv", lines)
@@ -444,9 +440,6 @@ def test_bad_last_timestamp_is_named(tmp_path):
     assert "08:61:03" in text and "line 4" in text, text
 
 
-@pytest.mark.xfail(strict=True, reason="for a missing state / mode column the message reads \"it lacks  (a column "
-                   "like 'Mode')\": the internal target '_state' is turned into an empty name by "
-                   "target.split('_')[0] in parsers._closest and _text's forced-format message")
 @pytest.mark.parametrize("forced", [None, "bitrode_csv"])
 def test_missing_state_column_is_named(tmp_path, forced):
     lines = ["Exclude,Time(s),Cycle,Loop,Step,StepTime(s),Current(A),Voltage(V),Power(W),Capacity(Ah),Energy(Wh),Data",
