@@ -364,7 +364,8 @@ def fit_relaxation(time_s: np.ndarray, voltage_V: np.ndarray, *, current_A: floa
         raise DataError(f"pulse_duration_s must be > 0, got {pulse_duration_s!r}")
     need = 2 * n_rc + 4
     if len(t_all) < need:
-        raise DataError(f"the rest has {len(t_all)} samples: a {n_rc}-RC relaxation fit needs at least {need}")
+        raise DataError(f"the rest has {len(t_all)} samples: a {n_rc}-RC relaxation fit needs at least {need} "
+                        "(a longer rest or faster logging is needed)")
     if dt_s is None:
         d = np.diff(t_all[: 6])
         d = d[d > 0]
@@ -794,7 +795,7 @@ def fit_all(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, *, n_rc: int
         reversal = bool(prev_load) and np.sign(cur_all[prev_load[0]]) != np.sign(w["current_A"])
         key_base = (direction, round(np.log2(max(w["pulse_duration_s"], 1e-3))))
         fits: dict[int, RelaxationFit | None] = {}
-        err = ""
+        errs: dict[int, str] = {}
         for n in ns:
             ws = last_fit.get(key_base + (n,)) if warm_start else None
             try:
@@ -811,7 +812,7 @@ def fit_all(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, *, n_rc: int
                     f = fit_pulse_rest(t[a:b], i[a:b], v[a:b], n_rc=n, warm_start=ws, max_points=max_points,
                                        fit_hysteresis=reversal, tau_max_fraction=tau_max_fraction)
             except DataError as exc:
-                f, err = None, str(exc)
+                f, errs[n] = None, str(exc)
             fits[n] = f
             if f is not None and f.success and warm_start:
                 last_fit[key_base + (n,)] = f
@@ -821,7 +822,8 @@ def fit_all(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, *, n_rc: int
                "pulse_duration_s": w["pulse_duration_s"], "rest_s": w["rest_s"], "n_rc": n_rc}
         row.update(_row_from_fit(main, n_rc))
         if main is None:
-            row["message"] = err or "not fitted"
+            err = errs.get(n_rc, "not fitted")
+            row["message"] = err
             errors.append(err)
         bics = {n: (fits[n].bic if fits.get(n) is not None else np.nan) for n in (1, 2, 3)}
         for n in (1, 2, 3):

@@ -259,9 +259,14 @@ def _merge_fragments(starts: np.ndarray, n: int, i: np.ndarray, t: np.ndarray,
                       np.abs(mean_i[idx] - mean_i[np.minimum(idx + 1, len(starts2) - 1)]), np.inf)
     # a loaded ramp sample belongs with the loaded neighbour, a near-zero one with the rest
     is_rest = np.abs(mean_i) <= rest_tol
-    prev_d = prev_d + np.where(is_rest[np.maximum(idx - 1, 0)] != is_rest[idx], 1e12, 0.0)
-    next_d = next_d + np.where(is_rest[np.minimum(idx + 1, len(starts2) - 1)] != is_rest[idx], 1e12, 0.0)
+    prev_other = is_rest[np.maximum(idx - 1, 0)] != is_rest[idx]
+    next_other = is_rest[np.minimum(idx + 1, len(starts2) - 1)] != is_rest[idx]
+    prev_d = prev_d + np.where(prev_other, 1e12, 0.0)
+    next_d = next_d + np.where(next_other, 1e12, 0.0)
     to_prev = prev_d <= next_d
+    # a short loaded step between two rests (or a short rest between loads) is a real step
+    stay = prev_other & next_other & (idx > 0) & (idx < len(starts2) - 1)
+    idx, to_prev = idx[~stay], to_prev[~stay]
     keep2[idx[to_prev & (idx > 0)]] = False           # drop own start: joins previous
     nxt = idx[~to_prev] + 1
     keep2[nxt[nxt < len(starts2)]] = False             # drop next start: joins next
@@ -388,7 +393,12 @@ def segment_steps(df: pd.DataFrame, *, rest_current_A: float | None = None,
     kind = np.empty(len(starts), dtype=object)
     rest = np.abs(mean_i) <= rest_tol
     charge_sign = mean_i > 0
-    sign_change = (min_i < -rest_tol) & (max_i > rest_tol)
+    # a sign change counts when more than 2 % of the rows carry a clear current of the other sign
+    # (one noisy sample at an edge is not a reversal)
+    med_row = med_i[step_of_row]
+    opposite = (np.sign(finite_i) == -np.sign(med_row)) & \
+        (np.abs(finite_i) > np.maximum(rest_tol, 0.1 * np.abs(med_row)))
+    sign_change = (min_i < -rest_tol) & (max_i > rest_tol) & (seg_sum(opposite.astype(float)) / nseg > 0.02)
     v_tol = np.maximum(3e-3, 1e-3 * np.abs(md))
     cv = (~rest) & (nd >= cfg.min_samples) & (sd < v_tol) & (i_end < 0.7 * max_abs_i) & ~sign_change
     dynamic = (~rest) & (~cv) & ((frac_far > cfg.dynamic_fraction) | sign_change)

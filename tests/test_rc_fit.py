@@ -223,3 +223,20 @@ def test_three_pairs_with_long_rests():
     assert np.max(np.abs(mid["tau1_s"].to_numpy() / want["tau1_s"] - 1)) < 0.10
     assert np.max(np.abs(mid["tau3_s"].to_numpy() / want["tau3_s"] - 1)) < 0.5
     assert {"r3_ohm", "r3_stderr_ohm", "tau3_s", "tau3_stderr_s", "c3_F"} <= set(res.columns)
+
+
+def test_pulses_too_short_for_the_sampling_is_a_clear_error():
+    # 10 s pulses and 60 s rests logged every 10 s: no time constant between 3 samples (30 s) and
+    # rest / 3 (17 s) can be identified
+    i = np.r_[np.zeros(30), np.tile(np.r_[-1.0, np.zeros(6)], 6)]
+    t = 10.0 * np.arange(len(i))
+    df = pd.DataFrame({"test_time_second": t, "voltage_volt": 3.7 + 0.02 * i, "current_ampere": i})
+    s = segment_steps(df)
+    assert (s["kind"] == "pulse_discharge").sum() == 6
+    with pytest.raises(DataError, match="no pulse/rest could be fitted.*longer rest or faster logging"):
+        fit_all(df, s, np.full(len(t), 0.5), min_rest_samples=4)
+    # a flat rest (no relaxation at all) is fitted but never reported as good
+    flat = pd.DataFrame({"test_time_second": np.arange(400.0), "voltage_volt": 3.7,
+                         "current_ampere": np.r_[np.zeros(50), np.full(50, -1.0), np.zeros(300)]})
+    res = fit_all(flat, segment_steps(flat), np.full(400, 0.5), compare_n=(1, 2))
+    assert not res["success"].any() and (res["n_rc_supported"] == 0).all()

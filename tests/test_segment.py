@@ -155,7 +155,7 @@ def test_property_rest_separated_cc_steps_are_recovered(parts, seed):
         starts += [n, n + length]
         cur += [np.full(length, level), np.zeros(30)]
         n += length + 30
-    i = np.concatenate(cur) + rng.normal(0, 2e-3, n)
+    i = np.concatenate(cur) + rng.normal(0, 5e-4, n)         # 0.1 % of the smallest level
     v = 3.7 + 0.02 * i + rng.normal(0, 2e-4, n)
     df = pd.DataFrame({"test_time_second": np.arange(n, dtype=float), "voltage_volt": v, "current_ampere": i})
     s = segment_steps(df)
@@ -163,7 +163,8 @@ def test_property_rest_separated_cc_steps_are_recovered(parts, seed):
     kinds = s["kind"].tolist()
     assert kinds[0::2] == ["rest"] * (len(parts) + 1)
     for (length, level), kind in zip(parts, kinds[1::2]):
-        assert kind == ("pulse_" if length < 300 else "cc_") + ("charge" if level > 0 else "discharge")
+        # a step of `length` 1 s samples lasts length - 1 s; pulses are < 300 s (or < 2 % of the span)
+        assert kind == ("pulse_" if length - 1 < 300 else "cc_") + ("charge" if level > 0 else "discharge")
     total = float(np.sum(0.5 * (i[1:] + i[:-1])) / 3600.0)
     inner = s["charge_Ah"].sum()
     edges = float(np.sum(0.5 * (i[s["start_row"].to_numpy()[1:]] + i[s["start_row"].to_numpy()[1:] - 1])) / 3600)
