@@ -6,10 +6,23 @@ constant-current *pulse*, or a *dynamic* profile (current varying a lot).
 
 Boundaries come from the cycler's own step columns where the record has them
 (``step_count``, else ``step_id``); otherwise they are detected from changes in
-current (everything is vectorised: a 1,000,000-row record segments in well under
+current (everything is vectorised: a 1,000,000-row record segments in about half
 a second).  In both cases a boundary is also forced at a *time gap across which
 the charge counter moved* (Panasonic 18650PF HPPC files omit the SOC-decrement
 discharges: the rest before and after such a gap are different states).
+
+Detection from current (no step columns): a boundary where the current jumps
+by more than the step tolerance (``max(2 % of the current range, 5 x
+resolution, 6 x noise)``, the last two capped at 10 %) or enters / leaves rest.
+Then: a drop of |current| at constant voltage (a CV decay logged coarsely) is
+not a boundary; a single sample above the rest threshold between resting
+neighbours is noise; inside a burst of changes (others within 5 samples on both
+sides: a drive cycle) there are no boundaries, so the profile becomes one
+``dynamic`` step, except where a real rest (>= 5 samples) starts or ends; runs
+of segments shorter than 3 samples are merged, and an edge caught mid-ramp
+joins the neighbour of the same (loaded / resting) kind; neighbouring rests
+are merged.  A CC charge running into CV without a current jump is one
+``cv_charge`` step.
 
 Classification rules (``kind``)
 -------------------------------
@@ -20,11 +33,12 @@ Classification rules (``kind``)
 ``cv_charge`` / ``cv_discharge``
     the current decays to below 70 % of its peak while the voltage is nearly
     constant (standard deviation below ``max(3 mV, 0.1 %)`` over the rows where
-    |current| is below 95 % of the peak).  A CC-CV charge logged by the cycler as one step is
-    labelled ``cv_charge`` (its end is the fully charged state).
+    |current| is below 95 % of the peak).  A CC-CV charge logged by the cycler
+    as one step is labelled ``cv_charge`` (its end is the fully charged state).
 ``dynamic``
     more than 25 % of the rows differ from the step's median current by more
-    than 10 %, or the current changes sign within the step.
+    than 10 %, or more than 2 % of the rows carry a clear current of the other
+    sign.
 ``pulse_charge`` / ``pulse_discharge``
     constant current for less than ``pulse_max_s`` (default 300 s = 5 min) or
     moving less than ``pulse_max_fraction`` (default 2 %) of the charge span of
