@@ -50,7 +50,8 @@ class CapacityEstimate:
         record: a lower bound when the record does not start fully charged or
         end empty).
     coulombic_efficiency : float
-        Charge out / charge in over full cycles, 1.0 where the record has none.
+        Charge out / charge in over full cycles (median), 1.0 where the
+        record has none, and capped at 1.0 (a note keeps the measured value).
     notes : list of str
     full_discharges_Ah : list of float
         Every full discharge found (Ah).
@@ -149,6 +150,12 @@ def estimate_capacity(df: pd.DataFrame, steps: pd.DataFrame | None = None, *,
     if etas:
         eta = float(np.median(etas))
         notes.append(f"coulombic efficiency {eta:.4f} from {len(etas)} full cycle(s) (discharge Ah / recharge Ah)")
+        if eta > 1.0:
+            # more charge out than in is counter drift or a temperature / rate change between the
+            # cycles, not a property of the cell
+            notes.append(f"measured efficiency {eta:.4f} > 1 (counter drift or cycles at different "
+                         "conditions): 1.0 is used")
+            eta = 1.0
     else:
         notes.append("no full discharge-recharge cycle in the record: coulombic efficiency taken as 1.0")
     if capacity_Ah is not None:
