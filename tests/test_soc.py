@@ -114,3 +114,16 @@ def test_real_nissan_capacity():
     assert 30.5 < est.capacity_Ah < 32.0
     soc = soc_trace(df, est.capacity_Ah)
     assert soc.max() == pytest.approx(1.0, abs=0.002) and soc.min() == pytest.approx(0.0, abs=0.002)
+
+
+def test_real_nissan_cycling_capacity_and_efficiency():
+    import cyclerkit
+    df, _ = cyclerkit.read(shared_file("real_pulse_data", "nissan_leaf_ornl_hppc",
+                                       "NissanLeaf-cell-Cycling-10C-24C-40C.csv"))
+    est = estimate_capacity(df)
+    # 8 C/15 cycles between CC-CV charges and 3.0 V: ~30 Ah each
+    assert est.method == "full_discharge" and len(est.full_discharges_Ah) >= 7
+    assert 29.0 < est.capacity_Ah < 31.0
+    # discharge / recharge measures slightly above 1 here (cycles at different temperatures): capped
+    assert est.coulombic_efficiency == 1.0
+    assert any("> 1" in n for n in est.notes)
