@@ -731,9 +731,12 @@ def fit_all(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, *, n_rc: int
         Record, its step table and SOC per row.
     n_rc : {1, 2, 3}
         RC pairs of the reported parameters.
-    method : {"relaxation", "pulse_rest"}
+    method : {"relaxation", "pulse_rest", "auto"}
         :func:`fit_relaxation` on the rest, or :func:`fit_pulse_rest` on the
-        pulse plus rest (window from the end of the preceding rest).
+        pulse plus rest (window from the end of the preceding rest), or
+        ``"auto"``: the relaxation fit, replaced by the pulse + rest fit where
+        the relaxation fit of ``n_rc`` pairs is not good and the pulse + rest
+        one is (the row's ``method`` says which was used).
     warm_start : bool
         Start each fit from the previous successful one of the same
         direction and similar pulse length (the neighbouring SOC).
@@ -757,7 +760,7 @@ def fit_all(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, *, n_rc: int
         succeeded), ``dt_s``, ``after_reversal`` (the pulse reverses the
         current direction of the previous loaded step: the OCV moves between
         hysteresis branches during it; the pulse + rest fit then models that
-        transition), ``method``.
+        transition), ``method`` (the one used for the row).
 
     Raises
     ------
@@ -765,8 +768,8 @@ def fit_all(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, *, n_rc: int
         If there is no rest directly after a CC step or pulse, or none is long
         enough for its sampling.
     """
-    if method not in ("relaxation", "pulse_rest"):
-        raise DataError(f"method must be 'relaxation' or 'pulse_rest', got {method!r}")
+    if method not in ("relaxation", "pulse_rest", "auto"):
+        raise DataError(f"method must be 'relaxation', 'pulse_rest' or 'auto', got {method!r}")
     if n_rc not in (1, 2, 3):
         raise DataError(f"n_rc must be 1, 2 or 3, got {n_rc!r}")
     ks = analysable_rests(steps, min_rest_samples=min_rest_samples)
@@ -796,26 +799,39 @@ def fit_all(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, *, n_rc: int
         key_base = (direction, round(np.log2(max(w["pulse_duration_s"], 1e-3))))
         fits: dict[int, RelaxationFit | None] = {}
         errs: dict[int, str] = {}
-        for n in ns:
-            ws = last_fit.get(key_base + (n,)) if warm_start else None
-            try:
-                if method == "relaxation":
-                    f = fit_relaxation(w["time_s"], w["voltage_V"], current_A=w["current_A"],
-                                       pulse_duration_s=w["pulse_duration_s"], n_rc=n, dt_s=w["dt_s"],
-                                       warm_start=ws, t_edge_s=w["t_edge_s"], max_points=max_points,
-                                       tau_max_fraction=tau_max_fraction)
-                else:
-                    a_l = int(steps["start_row"].iloc[k - 1])
-                    prev_rest_start = int(steps["start_row"].iloc[k - 2]) if k >= 2 else a_l
-                    a = max(prev_rest_start, a_l - 20)
-                    b = int(steps["stop_row"].iloc[k])
-                    f = fit_pulse_rest(t[a:b], i[a:b], v[a:b], n_rc=n, warm_start=ws, max_points=max_points,
-                                       fit_hysteresis=reversal, tau_max_fraction=tau_max_fraction)
-            except DataError as exc:
-                f, errs[n] = None, str(exc)
-            fits[n] = f
-            if f is not None and f.success and warm_start:
-                last_fit[key_base + (n,)] = f
+        def run(meth: str) -> tuple[dict[int, RelaxationFit | None], dict[int, str]]:
+            out: dict[int, RelaxationFit | None] = {}
+            bad: dict[int, str] = {}
+            for n in ns:
+                ws = last_fit.get(key_base + (meth, n)) if warm_start else None
+                try:
+                    if meth == "relaxation":
+                        f = fit_relaxation(w["time_s"], w["voltage_V"], current_A=w["current_A"],
+                                           pulse_duration_s=w["pulse_duration_s"], n_rc=n, dt_s=w["dt_s"],
+                                           warm_start=ws, t_edge_s=w["t_edge_s"], max_points=max_points,
+                                           tau_max_fraction=tau_max_fraction)
+                    else:
+                        a_l = int(steps["start_row"].iloc[k - 1])
+                        prev_rest_start = int(steps["start_row"].iloc[k - 2]) if k >= 2 else a_l
+                        a = max(prev_rest_start, a_l - 20)
+                        b = int(steps["stop_row"].iloc[k])
+                        f = fit_pulse_rest(t[a:b], i[a:b], v[a:b], n_rc=n, warm_start=ws, max_points=max_points,
+                                           fit_hysteresis=reversal, tau_max_fraction=tau_max_fraction)
+                except DataError as exc:
+                    f, bad[n] = None, str(exc)
+                out[n] = f
+                if f is not None and f.success and warm_start:
+                    last_fit[key_base + (meth, n)] = f
+            return out, bad
+
+        used = "relaxation" if method == "auto" else method
+        fits, errs = run(used)
+        if method == "auto" and not (fits.get(n_rc) is not None and fits[n_rc].success):
+            # the rest alone does not identify the pairs (short rest, coarse rest logging): the
+            # whole pulse + rest sees them during the pulse too
+            fits_p, errs_p = run("pulse_rest")
+            if fits_p.get(n_rc) is not None and fits_p[n_rc].success:
+                fits, errs, used = fits_p, errs_p, "pulse_rest"
         main = fits.get(n_rc)
         row = {"step": int(steps["step"].iloc[k]), "soc": float(soc[int(steps["stop_row"].iloc[k]) - 1]),
                "direction": direction, "pulse_current_A": w["current_A"],
@@ -836,7 +852,7 @@ def fit_all(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, *, n_rc: int
             row["n_rc_supported"] = 0
         row["dt_s"] = w["dt_s"]
         row["after_reversal"] = reversal
-        row["method"] = method
+        row["method"] = used
         rows.append(row)
     out = pd.DataFrame(rows)
     if out["ocv_V"].isna().all():
