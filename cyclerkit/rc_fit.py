@@ -500,7 +500,8 @@ def _ecm_response(t: np.ndarray, levels: np.ndarray, t_change: np.ndarray, r0: f
 def fit_pulse_rest(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarray, *, n_rc: int = 2,
                    warm_start: RelaxationFit | dict | None = None, dt_s: float | None = None,
                    max_points: int = 1500, fit_ocv_slope: bool = True, fit_hysteresis: bool = False,
-                   tau_min_samples: float = 3.0, tau_max_fraction: float = 1.0 / 3.0) -> RelaxationFit:
+                   fit_initial_state: bool = False, tau_min_samples: float = 3.0,
+                   tau_max_fraction: float = 1.0 / 3.0) -> RelaxationFit:
     """Fit R0 and ``n_rc`` RC pairs to a whole pulse + rest by simulating the ECM.
 
     The window should start at rest (the RC branches are taken as relaxed at
@@ -513,7 +514,10 @@ def fit_pulse_rest(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndar
     so that a 10 % DOD step that moves the OCV is modelled; with
     ``fit_hysteresis`` (for a pulse that reverses the current direction) a
     term ``H (1 - exp(-|Q| / q_h))`` models the OCV moving from one
-    hysteresis branch to the other over the first ``~q_h`` Ah; ``V_k`` is the exact response of each RC pair to
+    hysteresis branch to the other over the first ``~q_h`` Ah; with
+    ``fit_initial_state`` (a window that does not start from a long rest) the
+    RC branches start at fitted voltages ``x_k`` that decay as
+    ``x_k exp(-t / tau_k)``; ``V_k`` is the exact response of each RC pair to
     the piecewise-constant current (:func:`piecewise_current`).  The reported
     ``ocv_V`` is the OCV at the end of the window.  Bounds on tau as in
     :func:`fit_relaxation`, with the rest being the time from the last current
@@ -602,6 +606,8 @@ def fit_pulse_rest(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndar
     q_win = float(np.max(np.abs(q_full))) or 1e-9
     params.add("hyst", value=0.0, vary=fit_hysteresis, min=-v_span, max=v_span)
     params.add("hyst_q", value=0.05 * q_win, vary=fit_hysteresis, min=1e-3 * q_win, max=0.5 * q_win)
+    for k in range(n_rc):
+        params.add(f"x{k + 1}", value=0.0, vary=fit_initial_state, min=-v_span, max=v_span)
     params.add("r0", value=float(np.clip(r0_guess, 1e-9, r_max * 0.9)), min=0.0, max=r_max)
     for k in range(n_rc):
         params.add(f"r{k + 1}", value=float(np.clip(r_init[k], r_max * 1e-6, r_max * 0.9)), min=0.0, max=r_max)
@@ -610,9 +616,13 @@ def fit_pulse_rest(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndar
     def model(pv, tt, qq):
         r = np.array([pv[f"r{k + 1}"] for k in range(n_rc)])
         tau = np.array([pv[f"tau{k + 1}"] for k in range(n_rc)])
-        return pv["ocv0"] + (pv["ocv_slope"] + pv["ocv_curv"] * qq) * qq + \
+        out = pv["ocv0"] + (pv["ocv_slope"] + pv["ocv_curv"] * qq) * qq + \
             pv["hyst"] * -np.expm1(-np.abs(qq) / pv["hyst_q"]) + \
             _ecm_response(tt, levels, tc, pv["r0"], r, tau)
+        if fit_initial_state:
+            for k in range(n_rc):
+                out = out + pv[f"x{k + 1}"] * np.exp(-tt / tau[k])
+        return out
 
     res = lmfit.minimize(lambda p: model(p.valuesdict(), td, qd) - vd, params, method="leastsq", **_LEASTSQ_OPTS)
     pv = res.params.valuesdict()
@@ -815,8 +825,12 @@ def fit_all(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, *, n_rc: int
                         prev_rest_start = int(steps["start_row"].iloc[k - 2]) if k >= 2 else a_l
                         a = max(prev_rest_start, a_l - 20)
                         b = int(steps["stop_row"].iloc[k])
+                        # the RC branches are relaxed at the window start only after a long rest
+                        relaxed = k >= 2 and kinds_all[k - 2] == "rest" and \
+                            float(steps["duration_s"].iloc[k - 2]) >= 600.0
                         f = fit_pulse_rest(t[a:b], i[a:b], v[a:b], n_rc=n, warm_start=ws, max_points=max_points,
-                                           fit_hysteresis=reversal, tau_max_fraction=tau_max_fraction)
+                                           fit_hysteresis=reversal, fit_initial_state=not relaxed,
+                                           tau_max_fraction=tau_max_fraction)
                 except DataError as exc:
                     f, bad[n] = None, str(exc)
                 out[n] = f

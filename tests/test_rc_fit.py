@@ -210,12 +210,14 @@ def test_real_nissan_one_hour_rests():
     assert np.allclose(long["dt_s"], 60.0, atol=1.0)
     assert long["at_bound"].str.contains("tau1").all() and not long["success"].any()
     # method="auto" falls back to the whole CC step + rest, which sees both pairs (1 s logging
-    # during the 10 % step): good 2-RC fits with tau1 ~ 10-50 s, tau2 ~ 300-700 s, RMSE < 1 mV
+    # during the 10 % step): good 2-RC fits with tau1 ~ 20-70 s, tau2 ~ 450-800 s, RMSE < 1 mV
     auto = fit_all(df, s, soc, n_rc=2, method="auto", compare_n=(2,))
     la = auto[auto["rest_s"] > 3000]
     mid = la[la["soc"].between(0.1, 0.95)]
     assert (mid["method"] == "pulse_rest").all() and mid["success"].all()
-    assert mid["tau1_s"].between(5, 60).all() and mid["tau2_s"].between(250, 800).all()
+    assert mid["tau1_s"].between(10, 100).all() and mid["tau2_s"].between(300, 900).all()
+    # R0 of the whole-window fit agrees with the 30 A edges (~1.57 mOhm)
+    assert 1.5e-3 < mid["r0_ohm"].median() < 1.65e-3 and (mid["r0_ohm"] < 2e-3).all()
     assert (mid["rmse_mV"] < 1.1).all()
 
 
