@@ -100,6 +100,7 @@ def ocv_points(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, *, min_re
     tcol = temperature_column(df)
     temp = df[tcol].to_numpy(dtype=float) if tcol else None
     sign = previous_event_sign(steps)
+    gap = steps["gap_before"].to_numpy() if "gap_before" in steps.columns else np.zeros(len(steps), bool)
     starts = steps["start_row"].to_numpy()
     stops = steps["stop_row"].to_numpy()
     rows = []
@@ -116,7 +117,7 @@ def ocv_points(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, *, min_re
             slope = float(np.polyfit(tt[tail] - tt[tail][0], vv[tail], 1)[0]) * 3.6e6
         ocv_x = np.nan
         if extrapolate and k > 0 and kinds[k - 1] in ("cc_charge", "cc_discharge", "pulse_charge",
-                                                          "pulse_discharge") and not steps["gap_before"].iloc[k]:
+                                                          "pulse_discharge") and not gap[k]:
             ocv_x, prev_fit = _extrapolated_ocv(df, steps, k, prev_fit)
         rows.append({
             "step": int(steps["step"].iloc[k]),
