@@ -468,6 +468,139 @@ def fast_pair_fits(df: pd.DataFrame, steps: pd.DataFrame, fits: pd.DataFrame, n_
     return pd.DataFrame(rows) if rows else None
 
 
+def _model_overpotential(t: np.ndarray, i: np.ndarray, soc: np.ndarray, tab: pd.DataFrame) -> np.ndarray | None:
+    """Over-potential ``I_d R0 + sum Vk`` (V, discharge-positive ``I_d = -i``) of a CC step
+    from rest, with R0, Rk, tauk looked up at the SOC of each sample in *tab*."""
+    g = tab["soc"].to_numpy(float)
+
+    def col(c):
+        if c not in tab.columns:
+            return None
+        y = tab[c].to_numpy(float)
+        ok = np.isfinite(y)
+        return np.interp(soc, g[ok], y[ok]) if ok.sum() >= 1 else None
+    r0 = col("r0_ohm")
+    if r0 is None:
+        return None
+    i_d = -i
+    eta = i_d * r0
+    dt = np.diff(t, prepend=t[0])
+    k = 1
+    while f"r{k}_ohm" in tab.columns:
+        r, tau = col(f"r{k}_ohm"), col(f"tau{k}_s")
+        if r is None or tau is None:
+            return None
+        a = np.exp(-dt / np.maximum(tau, 1e-9))
+        v = np.zeros(t.size)
+        for n in range(1, t.size):          # one CC step (~1e3 samples): a plain loop is fine
+            v[n] = v[n - 1] * a[n] + r[n] * (1 - a[n]) * i_d[n - 1]
+        eta = eta + v
+        k += 1
+    return eta
+
+
+def _loaded_pseudo_ocv(test: TestAnalysis, pts: pd.DataFrame, branch: str, *, start_fraction: float = 0.2,
+                       top: bool = False, model_tab: pd.DataFrame | None = None):
+    """IR-corrected loaded voltage of the CC step that ended in the lowest OCV point of
+    *branch* (the discharge into the cut-off; the first charge out of the bottom),
+    from the rest before it: ``(soc ascending, pseudo-OCV)`` or None.
+
+    ``eta = OCV - V`` is measured at both ends (at the far end from the rest
+    there; at the near end ``start_fraction`` of the step's charge in, once the
+    RC pairs have built up, against the OCV of the rest it started from) and
+    interpolated linearly in SOC between them.
+    """
+    st = test.steps
+    p = pts[pts["branch"].astype(str) == branch].sort_values("soc")
+    if len(p) < 2:
+        return None
+    kinds = st["kind"].astype(str).to_numpy()
+    steps = st["step"].astype(int).to_numpy()
+    want = ("cc_discharge", "pulse_discharge") if branch == "discharge" else ("cc_charge", "pulse_charge")
+    sv = p["soc"].to_numpy(float)
+    cands = p[sv >= sv.max() - 0.02] if top else p[sv <= sv.min() + 0.02]
+    found = None
+    for _, bottom in cands.iterrows():
+        pos = np.nonzero(steps == int(bottom["step"]))[0]
+        if not pos.size:
+            continue
+        k = int(pos[0]) - 1         # the CC step that ended in this rest
+        b = int(st["stop_row"].iloc[k]) if k >= 0 else 0
+        if top and k >= 1 and kinds[k] == "cv_charge":
+            k -= 1                  # CC-CV into the top: take both
+        if k < 1 or kinds[k] not in want or kinds[k - 1] != "rest":
+            continue
+        found = (bottom, int(steps[k - 1]), int(st["start_row"].iloc[k]), b)
+        break
+    if found is None:
+        return None
+    bottom, other, a, b = found
+    q = pts[pts["step"].astype(int) == other]
+    if not len(q) or b - a < 10:
+        return None
+    v = test.df["voltage_volt"].to_numpy(float)[a:b]
+    sc = test.soc[a:b]
+    bot = (float(bottom["soc"]), float(bottom["ocv_V"]))
+    oth = (float(q["soc"].iloc[0]), float(q["ocv_V"].iloc[0]))
+    start, end = oth, bot                # the rests before and after the step
+    frac = np.abs(sc - sc[0]) / max(abs(sc[-1] - sc[0]), 1e-12)
+    j = int(min(max(np.searchsorted(frac, start_fraction), 1), v.size - 2))
+    eta_m = None
+    if model_tab is not None:
+        eta_m = _model_overpotential(test.df["test_time_second"].to_numpy(float)[a:b],
+                                     np.nan_to_num(test.df["current_ampere"].to_numpy(float)[a:b]), sc, model_tab)
+    if eta_m is not None and np.all(np.isfinite(eta_m)):
+        # the fitted R0 / RC over-potential along the step, with the residual at both ends
+        # (what the model misses) spread linearly in SOC
+        pv = v + eta_m
+        s_r = np.array([sc[0], sc[-1]])
+        r_r = np.array([start[1] - pv[1], end[1] - pv[-1]])
+        o = np.argsort(s_r)
+        pv = pv + np.interp(sc, s_r[o], r_r[o])
+    else:
+        s_eta = np.array([sc[j], sc[-1]])
+        e_eta = np.array([start[1] - v[j], end[1] - v[-1]])
+        o = np.argsort(s_eta)
+        pv = v + np.interp(sc, s_eta[o], e_eta[o])
+    order = np.argsort(sc)
+    ps, pv = sc[order], pv[order]
+    (lo_s, lo_v), (hi_s, hi_v) = sorted([start, end])
+    keep = (ps > lo_s) & (ps < hi_s)
+    if keep.sum() < 5:
+        return None
+    return (np.concatenate([[lo_s], ps[keep], [hi_s]]), np.concatenate([[lo_v], pv[keep], [hi_v]]),
+            float(start[0]))
+
+
+def _cv_tail_extension(test: TestAnalysis, rest_step: int, tail_fraction: float = 0.3) -> float | None:
+    """SOC still to go from the end of the CV charge before *rest_step* to zero current
+    (linear extrapolation of current vs counted charge over the last part of the CV), or None."""
+    st = test.steps
+    pos = np.nonzero(st["step"].astype(int).to_numpy() == rest_step)[0]
+    if not pos.size or pos[0] == 0:
+        return None
+    k = int(pos[0]) - 1
+    if str(st["kind"].iloc[k]) != "cv_charge":
+        return None
+    a, b = int(st["start_row"].iloc[k]), int(st["stop_row"].iloc[k])
+    i = test.df["current_ampere"].to_numpy(float)[a:b]
+    s = test.soc[a:b]
+    if i.size < 10 or not np.all(np.isfinite(s)):
+        return None
+    # the decaying part: current below twice its final value, at least the last tail_fraction of the charge
+    i_end = float(np.median(i[-max(3, i.size // 50):]))
+    if i_end <= 0:
+        return None
+    m = (i <= 2.5 * i_end) | (s >= s[-1] - tail_fraction * (s[-1] - s[0]))
+    m &= i > 0
+    if m.sum() < 5 or np.ptp(s[m]) <= 0:
+        return None
+    slope = float(np.polyfit(s[m], i[m], 1)[0])          # A per unit SOC, negative
+    if slope >= 0:
+        return None
+    return i_end / -slope
+
+
 @dataclass
 class LimitEnds:
     """Where the OCV reaches the voltage limits, in the SOC units of a coulomb-counted trace."""
@@ -509,6 +642,7 @@ def voltage_limit_ends(test: TestAnalysis, v_min: float, v_max: float, *,
     top = int(np.argmax(s_pts))
     below = np.nonzero(s_pts < s_pts[top] - 0.02)[0]
     v_top = float(v_pts[top])
+    v_top_raw = v_top
     br = p["branch"].astype(str).to_numpy()
     if br[top] == "charge":
         # the top point is on the charge branch: move it to the mean curve with the
@@ -530,6 +664,15 @@ def voltage_limit_ends(test: TestAnalysis, v_min: float, v_max: float, *,
                 slope_hi = float(slope)
             else:
                 notes.append(f"highest OCV point {v_pts[top]:.3f} V is {ds:.3f} SOC below {v_max:.3f} V")
+    # If the top point rests after a CV charge, its tail says more than the secant (which
+    # misses a steep top, e.g. LFP): late in the CV the current follows I ~ (v_max - OCV)/R,
+    # so it reaches 0 -- the (charge-branch) OCV reaches v_max -- a charge I_end / |dI/dq|
+    # after the CV end.  The mean curve lies half the hysteresis further (secant slope).
+    cv_ds = _cv_tail_extension(test, int(p["step"].iloc[top]))
+    if cv_ds is not None and s_hi is not None:
+        h_ds = max(v_top_raw - v_top, 0.0) / slope_hi if np.isfinite(slope_hi) and slope_hi > 0 else 0.0
+        if cv_ds + h_ds <= max_extrapolation:
+            s_hi = float(s_pts[top] + cv_ds + h_ds)
     s_lo = None
     st = test.steps
     kinds = st["kind"].astype(str).to_numpy()
@@ -567,8 +710,24 @@ def _rc_columns(n_rc: int) -> list[str]:
 
 
 def build_table(test: TestAnalysis, grid: np.ndarray, n_rc: int, *,
-                max_extrapolation: float = 0.05, threshold: float = _spectrum.DEFAULT_THRESHOLD) -> pd.DataFrame:
-    """Per-temperature table on the SOC grid (see the module docstring, step 3)."""
+                max_extrapolation: float = 0.05, threshold: float = _spectrum.DEFAULT_THRESHOLD,
+                _model_tab: pd.DataFrame | None = None) -> pd.DataFrame:
+    """Per-temperature table on the SOC grid (see the module docstring, step 3).
+
+    Built twice: the second pass uses the first pass's R0 / RC columns for the
+    over-potential of the loaded OCV knees (:func:`_loaded_pseudo_ocv`).
+    """
+    if _model_tab is None:
+        first = build_table(test, grid, n_rc, max_extrapolation=max_extrapolation, threshold=threshold,
+                            _model_tab=pd.DataFrame())
+        keep = ["soc", "r0_ohm"] + [c for k in range(1, n_rc + 1) for c in (f"r{k}_ohm", f"tau{k}_s")]
+        n_flags = len(test.flags)
+        out = build_table(test, grid, n_rc, max_extrapolation=max_extrapolation, threshold=threshold,
+                          _model_tab=first[keep])
+        test.flags[:] = list(dict.fromkeys(test.flags))
+        del n_flags
+        return out
+    model_tab = _model_tab if len(_model_tab) else None
     from . import ocv as _ocv
     out = pd.DataFrame({"soc": grid})
     flags_ext = np.zeros(grid.size, bool)
@@ -604,7 +763,30 @@ def build_table(test: TestAnalysis, grid: np.ndarray, n_rc: int, *,
                 flags_ext |= ext & np.isfinite(col)
             br_cols[c] = col
         chg, dch = br_cols["ocv_charge_V"], br_cols["ocv_discharge_V"]
+        # the OCV knees between the bottom (top) rest and the rest above (below) it, 10 %
+        # apart where the curve bends most, are filled from the loaded voltage of the CC
+        # (CC-CV) step joining them, IR-corrected: pseudo-OCV = V + eta, eta interpolated
+        # between its two ends
+        out["ocv_from_loaded_curve"] = False
+        for col, pc in ((dch, _loaded_pseudo_ocv(test, pts, "discharge", model_tab=model_tab)),
+                        (chg, _loaded_pseudo_ocv(test, pts, "charge", top=True, model_tab=model_tab))):
+            if pc is None:
+                continue
+            ps, pv, s_start = pc
+            m = (grid > ps[0] + 1e-9) & (grid < ps[-1] - 1e-9)
+            # near the rest the step started from (the flat side) the rests' PCHIP is as good;
+            # blend into the loaded curve over 0.05 SOC towards the knee
+            w = np.clip(np.abs(grid[m] - s_start) / 0.05, 0.0, 1.0)
+            old_v = col[m]
+            new_v = np.interp(grid[m], ps, pv)
+            col[m] = np.where(np.isfinite(old_v), w * new_v + (1 - w) * old_v, new_v)
+            out.loc[m, "ocv_from_loaded_curve"] = True
+        # hysteresis only where both branches were measured around (not held from a far point)
         both = np.isfinite(chg) & np.isfinite(dch)
+        for branch in ("charge", "discharge"):
+            bs_ = pts[pts["branch"].astype(str) == branch]["soc"].to_numpy(float)
+            if bs_.size:
+                both &= (grid >= bs_.min() - 1e-9) & (grid <= bs_.max() + 1e-9)
         hyst = np.where(both, chg - dch, np.nan)
 
         def h_at(sv):
@@ -630,6 +812,19 @@ def build_table(test: TestAnalysis, grid: np.ndarray, n_rc: int, *,
                         mid = np.arange(lo + 1, hi)
                         col[mid] = np.interp(grid[mid], [grid[lo], grid[hi]], [col[lo], col[hi]])
             flags_ext[k] = True
+        # beyond a branch's own last rest the other branch (with the nearest measured
+        # hysteresis) is a better guess than interpolating towards the anchored limit
+        derive_c = np.zeros(grid.size, bool)
+        derive_d = np.zeros(grid.size, bool)
+        bc = pts[pts["branch"].astype(str) == "charge"]["soc"].to_numpy(float)
+        bd = pts[pts["branch"].astype(str) == "discharge"]["soc"].to_numpy(float)
+        interior = (np.abs(grid) > 1e-9) & (np.abs(grid - 1) > 1e-9)
+        if bc.size and bd.size:
+            derive_c = interior & (grid < bc.min() - 1e-9) & (grid >= bd.min() - 1e-9) & np.isfinite(dch)
+            derive_d = interior & (grid > bd.max() + 1e-9) & (grid <= bc.max() + 1e-9) & np.isfinite(chg)
+            hh = np.array([h_at(x) for x in grid])
+            chg[derive_c] = dch[derive_c] + hh[derive_c]
+            dch[derive_d] = chg[derive_d] - hh[derive_d]
         # a branch not measured at a SOC is derived from the other with the nearest measured
         # hysteresis (0 when the test never showed both): the model needs both curves
         derived = np.array([""] * grid.size, dtype=object)
@@ -638,10 +833,12 @@ def build_table(test: TestAnalysis, grid: np.ndarray, n_rc: int, *,
         dd = ~np.isfinite(dch) & np.isfinite(chg)
         chg = np.where(dc, dch + h_fill, chg)
         dch = np.where(dd, chg - h_fill, dch)
-        derived[dc] = "charge"
-        derived[dd] = "discharge"
+        derived[dc | derive_c] = "charge"
+        derived[dd | derive_d] = "discharge"
         out["ocv_charge_V"], out["ocv_discharge_V"] = chg, dch
-        out["ocv_V"] = np.where(derived == "charge", dch, np.where(derived == "discharge", chg, 0.5 * (chg + dch)))
+        # the mean of the two curves (a derived branch carries the nearest measured hysteresis,
+        # 0 where none was measured, so the mean is then the measured branch)
+        out["ocv_V"] = 0.5 * (chg + dch)
         out["hysteresis_mV"] = np.where(derived == "", (chg - dch) * 1e3, np.nan)
         out["ocv_branch_derived"] = derived
         out["n_ocv"] = points_to_grid(pts["soc"].to_numpy(float), np.ones(len(pts)), grid)[3]
