@@ -25,16 +25,28 @@ Fitting strategy
   fit) is used instead when it fits the data better.
 * Variable projection then refines the time constants alone (OCV and
   amplitudes solved linearly inside, scipy ``least_squares`` on log tau), and
-  the full non-linear fit is lmfit's Levenberg-Marquardt (``leastsq``) with the
-  bounds, started there; standard errors come from its covariance.  A fit is reported as
-  ``success`` only when lmfit converged, the covariance exists and no
-  parameter sits at a bound (those are listed in ``at_bound``).
+  the full non-linear fit is lmfit's Levenberg-Marquardt (``leastsq``) with
+  the bounds, started there; standard errors come from its covariance.  A fit
+  is reported as ``success`` only when lmfit converged, the covariance exists
+  and no parameter sits at a bound (those are listed in ``at_bound``; a pair
+  carrying < 0.1 % of the resistance counts as at its bound).
+* The RC branches must be relaxed when the pulse starts (a long rest before
+  it); the first rest samples still carrying current, or logged within half a
+  sampling interval of the edge, are skipped.
 
 :func:`fit_pulse_rest` fits the whole pulse + rest instead by simulating the
 ECM (exact solution for piecewise-constant current, vectorised), with an OCV
-that moves linearly with the charge drawn.  :func:`fit_all` runs either over
-every analysable pulse/rest of a record, with n = 1, 2, 3 RC pairs compared by
-BIC.
+that moves with the charge drawn (slope and curvature), a hysteresis
+transition after a current reversal and, when the window does not follow a
+long rest, fitted initial RC voltages.  :func:`fit_all` runs either (or
+``"auto"``: the relaxation fit, replaced by the pulse + rest fit where only
+that one is good) over every analysable pulse/rest of a record, with
+n = 1, 2, 3 RC pairs compared by BIC.
+
+Limits: the parameters are taken as constant over the window (a 10 % DOD step
+at low SOC, where R1(SOC) moves fast, gives a window average); the relaxation
+fit cannot see time constants longer than a third of the rest (Nissan's 40 s
+rests) or shorter than three samples (its 60 s-logged 1 h rests).
 """
 from __future__ import annotations
 
