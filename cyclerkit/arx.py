@@ -562,7 +562,7 @@ def fit_all(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, n_rc: int = 
     before the pulse to the end of the rest after it, resampled onto a grid
     through the pulse's start (:func:`uniform_grid`) at the pulse's median
     sampling interval (or coarser, so that a window has at most
-    ``max_samples`` points).  ``bic_n*`` and ``n_rc_supported`` are NaN / 0 (no
+    ``max_samples`` points), adjusted so that the pulse end is on the grid too.  ``bic_n*`` and ``n_rc_supported`` are NaN / 0 (no
     model comparison here); ``rmse_mV`` is the simulation error;
     ``after_reversal`` marks pulses that reverse the current direction (the
     OCV moves between hysteresis branches during them, which the ARX model
@@ -597,6 +597,10 @@ def fit_all(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, n_rc: int = 
         if dt_grid is not None:
             # at most ~max_samples grid points: speed, and more signal per difference
             dt_grid = max(dt_grid, float(t[b - 1] - t[a]) / max_samples)
+            # both pulse edges on the grid: the pulse lasts a whole number of grid steps
+            dur = float(w["pulse_duration_s"])
+            if dur > dt_grid:
+                dt_grid = dur / round(dur / dt_grid)
         try:
             res = identify_arx(t[a:b], i[a:b], v[a:b], n_rc=n_rc, ocv_drift=ocv_drift, dt_s=dt_grid,
                                t_origin_s=w["t_on_s"])
