@@ -109,7 +109,7 @@ def test_paper_test_recovers_the_cell(paper, cell):
     assert r.thermal.thermal_resistance_K_per_W == pytest.approx(cell.thermal_resistance_K_per_W, rel=0.15)
     # validation: the fitted model on the whole measured current of each file
     assert len(r.validation) == 3
-    assert (r.validation["rmse_mV"] < 12).all(), r.validation
+    assert (r.validation["rmse_mV"] < 6).all(), r.validation         # measured 3.5 / 2.7 / 2.1 mV
     # bandwidth (threshold 0.1) measured on the 1 h rests agrees with the fitted model's
     for t, tab, _ in _compare(r, cell):
         ok = np.isfinite(tab["bandwidth_Hz"])
@@ -145,7 +145,31 @@ def test_hppc_recovers_the_cell(hppc, cell):
         assert set(pulses["method"]) >= {"lmfit"}
     for e in ("r0", "r1", "r2"):
         assert r.activation_energy(e).ea_J_per_mol == pytest.approx(cell.ea_J_per_mol[e], rel=0.10), e
-    assert (r.validation["rmse_mV"] < 12).all(), r.validation
+    assert (r.validation["rmse_mV"] < 10).all(), r.validation        # measured 7.6 / 3.8 / 3.5 mV
+
+
+@pytest.mark.slow
+def test_paper_lfp_50Ah_like_the_papers_cell():
+    # the paper's cell: a 50 Ah LFP module, flat 3.2-3.35 V plateau with a two-phase step
+    cell = syn.reference_cell("lfp", capacity_Ah=50.0)
+    r = characterise([syn.paper_pulse_rest_test(cell, 25.0)], temperatures_C=25.0)
+    assert r.capacity_Ah == pytest.approx(50.0, rel=0.005)
+    tab = r.table()
+    tru = syn.truth_table(cell, 25.0, tab["soc"].to_numpy())
+    plateau = (((tab["soc"] >= 0.2) & (tab["soc"] <= 0.5)) | ((tab["soc"] >= 0.7) & (tab["soc"] <= 0.9))).to_numpy()
+    assert np.abs(tab["ocv_V"] - tru["ocv_V"])[plateau].max() < 2e-3
+    mid = ((tab["soc"] >= 0.15) & (tab["soc"] <= 0.9) & ~tab["extrapolated"]).to_numpy()
+    # one temperature: no Ea to refer each edge to the mean cell temperature, and the
+    # 50 Ah cell warms by ~1 K during the test (R0: 3.7 %/K at 27 kJ/mol) -> 4 %
+    assert _rel(tab["r0_ohm"][mid], tru["r0_ohm"][mid]).max() < 0.04
+    assert _rel(tab["r1_ohm"][mid], tru["r1_ohm"][mid]).max() < 0.10
+    assert _rel(tab["tau1_s"][mid], tru["tau1_s"][mid]).max() < 0.10
+    assert _rel(tab["r2_ohm"][mid], tru["r2_ohm"][mid]).max() < 0.25
+    assert _rel(tab["tau2_s"][mid], tru["tau2_s"][mid]).max() < 0.25
+    assert 10 < np.nanmedian(tab["hysteresis_mV"]) < 25                 # LFP: 15-20 mV
+    # measured 13.8 mV: a single temperature gives no Ea, so the model cannot follow the
+    # resistance change of the 50 Ah cell's self-heating (6 K range); 8 mV with 3 temperatures
+    assert r.validation["rmse_mV"].iloc[0] < 16
 
 
 @pytest.mark.slow
