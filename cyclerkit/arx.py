@@ -560,9 +560,11 @@ def fit_all(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, n_rc: int = 
 
     Each window runs from up to ``pre_rest_samples`` samples of the rest
     before the pulse to the end of the rest after it, resampled onto a grid
-    through the pulse's start (:func:`uniform_grid`) at the pulse's median
-    sampling interval (or coarser, so that a window has at most
-    ``max_samples`` points), adjusted so that the pulse end is on the grid too.  ``bic_n*`` and ``n_rc_supported`` are NaN / 0 (no
+    through the pulse's start (:func:`uniform_grid`) at the coarser of the
+    pulse's and the rest's median sampling intervals (so that no voltage
+    curvature between coarse rest samples is interpolated; coarser still if a
+    window would have more than ``max_samples`` points), adjusted so that the
+    pulse end is on the grid too.  ``bic_n*`` and ``n_rc_supported`` are NaN / 0 (no
     model comparison here); ``rmse_mV`` is the simulation error;
     ``after_reversal`` marks pulses that reverse the current direction (the
     OCV moves between hysteresis branches during them, which the ARX model
@@ -592,7 +594,7 @@ def fit_all(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, n_rc: int = 
                                "rest_s": w["rest_s"], "n_rc": n_rc}
         # grid: the coarsest typical sampling of the pulse and the rest, so that resampling never
         # interpolates voltage curvature the logger did not see
-        dts = steps["dt_median_s"].to_numpy(dtype=float)[[k - 1]]
+        dts = steps["dt_median_s"].to_numpy(dtype=float)[[k - 1, k]]
         dt_grid = float(np.nanmax(dts)) if np.isfinite(dts).any() else None
         if dt_grid is not None:
             # at most ~max_samples grid points: speed, and more signal per difference
