@@ -44,8 +44,9 @@ Pipeline
 6. **Validation**: the fitted :class:`cyclerkit.ecm.CellModel` (SOC- and
    temperature-dependent, with the thermal model where identified) is simulated
    on the whole measured current of each input file; voltage RMSE and max error
-   (mV).  Logging gaps that skip charge (Panasonic HPPC) restart the simulation
-   at the SOC of the measured record.
+   (mV).  Logging gaps that skip charge (Panasonic HPPC) and the end of each
+   long rest (RC relaxed) restart the simulation at the SOC of the measured
+   record, so coulomb-count drift does not accumulate over a 20 h test.
 
 Bad input (no rests, no pulses, pulses too short for the sampling, nothing to
 fit) raises :class:`DataError` naming the file and what the data would need;
@@ -839,7 +840,11 @@ def build_table(test: TestAnalysis, grid: np.ndarray, n_rc: int, *,
         # the mean of the two curves (a derived branch carries the nearest measured hysteresis,
         # 0 where none was measured, so the mean is then the measured branch)
         out["ocv_V"] = 0.5 * (chg + dch)
-        out["hysteresis_mV"] = np.where(derived == "", (chg - dch) * 1e3, np.nan)
+        anchored = np.zeros(grid.size, bool)
+        for s_end, v_end in ((0.0, test.ocv_at_0_V), (1.0, test.ocv_at_1_V)):
+            if v_end is not None:
+                anchored |= np.abs(grid - s_end) < 1e-9
+        out["hysteresis_mV"] = np.where((derived == "") & ~anchored, (chg - dch) * 1e3, np.nan)
         out["ocv_branch_derived"] = derived
         out["n_ocv"] = points_to_grid(pts["soc"].to_numpy(float), np.ones(len(pts)), grid)[3]
     # ---- R0
@@ -1226,6 +1231,11 @@ def _grid(tests, soc_grid):
                 if s.size:
                     extra += [x for x in (s.min(), s.max()) if (x < DEFAULT_SOC_GRID[0] - 0.01 or
                                                                x > DEFAULT_SOC_GRID[-1] + 0.01) and 0 < x < 1]
+                    # a rest at (or just beyond) an end of the SOC scale: the table reaches that end
+                    if s.min() <= 0.02:
+                        extra.append(0.0)
+                    if s.max() >= 0.98:
+                        extra.append(1.0)
             if t.ocv_at_0_V is not None:
                 extra.append(0.0)
             if t.ocv_at_1_V is not None:
@@ -1309,8 +1319,8 @@ def _model_heat_fn(result: CharacterisationResult):
         cur = df["current_ampere"].to_numpy(float)
         out = np.zeros(time.size)
         for a, b in _segments_for_validation(time, t.soc):
-            r = ecm.simulate(model, time[a:b], cur[a:b], soc0=float(t.soc[a]), temperature0_C=t.temperature_C,
-                             ambient_C=t.temperature_C, thermal=False)
+            r = ecm.simulate(model, time[a:b], cur[a:b], soc0=float(t.soc[a]),
+                             temperature0_C=t.temperature_C, ambient_C=t.temperature_C, thermal=False)
             out[a:b] = r.heat_W
         return out
     return heat
@@ -1436,13 +1446,22 @@ def _voltage_limits(tests):
 
 # =============================================================================== validation
 
-def _segments_for_validation(t: np.ndarray, soc: np.ndarray, gap_s: float = 60.0):
-    """Split at logging gaps where the SOC moved (charge skipped in the record)."""
+def _segments_for_validation(t: np.ndarray, soc: np.ndarray, gap_s: float = 60.0,
+                             steps: pd.DataFrame | None = None, resync_rest_s: float | None = 600.0):
+    """Stretches simulated from the record's SOC: split at logging gaps where charge
+    was skipped, and (with *steps*) at the end of every rest of >= *resync_rest_s*
+    (RC states relaxed there), so that coulomb-count differences between the
+    simulator's hold-until-next-sample rule and the trace's trapezoid rule on
+    coarsely logged records (60 s) do not accumulate over a whole test."""
     dt = np.diff(t)
     med = float(np.median(dt[dt > 0])) if (dt > 0).any() else 1.0
     gap = (dt > max(gap_s, 20 * med))
-    cut = np.nonzero(gap)[0] + 1
-    edges = np.concatenate([[0], cut, [t.size]])
+    cut = set((np.nonzero(gap)[0] + 1).tolist())
+    if steps is not None and resync_rest_s is not None:
+        kinds = steps["kind"].astype(str).to_numpy()
+        long_rest = (kinds == "rest") & (steps["duration_s"].to_numpy(float) >= resync_rest_s)
+        cut |= {int(x) - 1 for x in steps["stop_row"].to_numpy()[long_rest] if 0 < int(x) - 1 < t.size}
+    edges = np.array(sorted({0, t.size} | cut))
     return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b - a >= 2]
 
 
@@ -1471,15 +1490,15 @@ def _validate(result: CharacterisationResult, partial: bool):
         amb = df["ambient_temperature_celsius"].to_numpy(float) if "ambient_temperature_celsius" in df.columns \
             else None
         sim = np.full(v.size, np.nan)
-        for a, b in _segments_for_validation(time, t.soc):
+        for a, b in _segments_for_validation(time, t.soc, steps=t.steps):
             ta = t.temperature_C
             if amb is not None and np.isfinite(amb[a:b]).any():
                 ta = float(np.nanmean(amb[a:b]))
             elif Tm is not None and col != "ambient_temperature_celsius" and np.isfinite(Tm[a:b]).any():
                 ta = float(np.nanmin(Tm[a:b]))
             t0 = float(Tm[a]) if Tm is not None and np.isfinite(Tm[a]) else ta
-            r = ecm.simulate(model, time[a:b], cur[a:b], soc0=float(t.soc[a]), temperature0_C=t0,
-                             ambient_C=ta, thermal=use_thermal and Tm is not None)
+            r = ecm.simulate(model, time[a:b], cur[a:b], soc0=float(t.soc[a]),
+                             temperature0_C=t0, ambient_C=ta, thermal=use_thermal and Tm is not None)
             sim[a:b] = r.voltage_V
         err = (sim - v) * 1e3
         # also over the SOC range the OCV table was measured on (outside it the model extrapolates)

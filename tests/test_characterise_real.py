@@ -8,7 +8,7 @@ Physically sensible results, and the figures measured with this code
   from the 40 s rests (anchor 16-21 s).  Only the 25 and 40 degC files are here; R0
   barely changes between them (anchor 1.57 -> 1.53 mOhm), so Ea(R0) over 25..40 degC
   is small (measured ~1.6 +- 0.6 kJ/mol); the anchor's ~13 kJ/mol needs the 10 degC test.
-  Validation RMSE within the measured OCV range: ~18 mV at 25 degC (the 60 s rest
+  Validation RMSE within the measured OCV range: ~15 mV at 25 degC, 22 mV at 40 degC (the 60 s rest
   logging leaves the fast pair to the 40 s rests and tau2 near its bounds; the
   end of discharge below the last OCV point is extrapolated).
 * Panasonic 18650PF 2.9 Ah (.mat, 5-pulse HPPC, -20..25 degC): Ea(R0) ~18 kJ/mol
@@ -68,7 +68,7 @@ def test_nissan_tables_are_physical(nissan):
     assert 0 < ea.ea_J_per_mol < 10e3
     assert np.isfinite(ea.ea_stderr_J_per_mol)
     v25 = r.validation[r.validation["temperature_C"] == 25.0].iloc[0]
-    assert v25["rmse_in_ocv_range_mV"] < 25            # measured 18.3 mV
+    assert v25["rmse_in_ocv_range_mV"] < 22            # measured 15.2 mV
     assert v25["rmse_mV"] < 80                          # whole file incl. the extrapolated end of discharge
 
 
