@@ -20,6 +20,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="output type when OUT is a folder (default parquet)")
     p.add_argument("--labels", choices=("machine", "preferred"), default="machine",
                    help="BDF CSV header style (default machine names)")
+    p.add_argument("--compression", choices=("none", "zstd", "lz4", "snappy"), default="none",
+                   help="Parquet codec: none (default) re-reads fastest, zstd gives ~4x smaller files")
     add_read_options(p)
 
 
@@ -47,7 +49,7 @@ def convert_one(src: Path, dst: Path, args) -> None:
     from ..parsers.writers import write_bdf_csv, write_parquet
     df, meta = read(src, **read_kwargs(args))
     if dst.name.endswith(".parquet"):
-        write_parquet(df, meta, dst)
+        write_parquet(df, meta, dst, compression=args.compression)
     elif dst.name.endswith(".bdf.csv"):
         write_bdf_csv(df, dst, labels=args.labels)
     else:

@@ -403,9 +403,11 @@ def _read_body(source, sample: bytes, names: list[str], mapping: dict, layout: L
                 dropped.append(f"{where}: row has {nf} fields, expected {len(names)}; dropped")
         if len(invalid) > 20:
             dropped.append(f"... {len(invalid) - 20} more rows with a wrong number of fields dropped")
-    if not sample.endswith(b"\n") or (isinstance(source, _BodySource) and not _ends_with_newline(source.path)):
+    unterminated = (not _ends_with_newline(source.path)) if isinstance(source, _BodySource) else (
+        not source.endswith(b"\n"))
+    if unterminated:
         body = body_bytes()
-        if body.strip() and not body.endswith(b"\n") and _last_field_short(body, delimiter):
+        if body.strip() and _last_field_short(body, delimiter):
             lineno = first_line + body.count(b"\n")
             dropped.append(f"line {lineno}: the last line has no line terminator and its last field is shorter "
                            "than in the rows before: it may be cut off mid-row (its values were kept: check them)")

@@ -20,17 +20,24 @@ from ..schema import PREFERRED_LABELS, REQUIRED, RecordMetadata, canonical_order
 META_KEY = b"cyclerkit"
 
 
-def write_parquet(df: pd.DataFrame, meta: RecordMetadata | None, path: str | Path) -> Path:
-    """Write the canonical frame and its metadata to *path* atomically."""
+def write_parquet(df: pd.DataFrame, meta: RecordMetadata | None, path: str | Path, *,
+                  compression: str = "none") -> Path:
+    """Write the canonical frame and its metadata to *path* atomically.
+
+    Parameters
+    ----------
+    compression
+        Parquet codec.  The default ``"none"`` (dictionary-encoded pages, no
+        codec) re-reads fastest - the point of a cache; ``"zstd"`` makes files
+        about 4x smaller for archiving at roughly twice the read time.
+    """
     table = pa.Table.from_pandas(df, preserve_index=False)
     md = dict(table.schema.metadata or {})
     if meta is not None:
         md[META_KEY] = meta.to_json().encode()
     table = table.replace_schema_metadata(md)
     with atomic_path(path) as tmp:
-        # lz4: decodes several times faster than zstd at a similar size for
-        # these smooth float columns; the cache is read far more than written
-        pq.write_table(table, tmp, compression="lz4")
+        pq.write_table(table, tmp, compression=compression)
     return Path(path)
 
 
@@ -38,7 +45,7 @@ def read_parquet(path: str | Path) -> tuple[pd.DataFrame, RecordMetadata]:
     """Read a cyclerkit / BDF Parquet file; returns ``(DataFrame, RecordMetadata)``."""
     path = Path(path)
     try:
-        table = pq.read_table(path)
+        table = pq.read_table(path, memory_map=True)
     except Exception as exc:  # pyarrow raises ArrowInvalid / OSError variants
         raise ParseError(str(path), f"cannot read Parquet file: {exc}") from exc
     md = table.schema.metadata or {}
