@@ -21,7 +21,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import resource
 import subprocess
 import sys
 import tempfile
@@ -52,6 +51,14 @@ def _raw_read(path: Path, kind: str):
                           parse_options=pacsv.ParseOptions(delimiter="\t"))
 
 
+def _status_kb(key: str) -> int:
+    with open("/proc/self/status") as fh:
+        for line in fh:
+            if line.startswith(key + ":"):
+                return int(line.split()[1])
+    return 0
+
+
 def _child(kind: str, path: str) -> None:
     """Child process: peak memory of one read, against the final frame size.
 
@@ -64,13 +71,17 @@ def _child(kind: str, path: str) -> None:
     import pyarrow as pa
     import cyclerkit.parsers as parsers
     import pyarrow.csv  # noqa: F401
-    base_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    # ru_maxrss survives exec (it would report the parent's peak): use the
+    # kernel's per-process high-water mark, reset after the imports
+    with open("/proc/self/clear_refs", "w") as fh:
+        fh.write("5")
+    base_rss = _status_kb("VmRSS") * 1024
     pool = pa.default_memory_pool()
     tracemalloc.start()
     df, _ = parsers.read(path)
     _, py_peak = tracemalloc.get_traced_memory()
     tracemalloc.stop()
-    peak_rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    peak_rss = _status_kb("VmHWM") * 1024
     print(json.dumps({"heap_peak_bytes": py_peak + pool.max_memory(), "rss_growth_bytes": peak_rss - base_rss,
                       "frame_bytes": int(df.memory_usage(deep=True).sum())}))
 
@@ -87,7 +98,7 @@ def _timeit(fn, repeat: int) -> float:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rows", type=int, default=2_000_000)
-    ap.add_argument("--repeat", type=int, default=2)
+    ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--child", nargs=2, metavar=("KIND", "PATH"), help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
@@ -108,8 +119,11 @@ def main() -> None:
     print(f"{'file':8s} {'MB':>7s} {'raw pyarrow s':>14s} {'cyclerkit s':>12s} {'ratio':>6s} {'target':>7s} "
           f"{'rows/s':>12s} {'parquet s':>10s} {'speed-up':>9s} {'heap/frame':>11s} {'rss/frame':>10s}")
     for kind, path in files.items():
-        raw_s = _timeit(lambda: _raw_read(path, kind), args.repeat)
-        ck_s = _timeit(lambda: read(path), args.repeat)
+        # interleaved repeats, best of each: both see the same machine load
+        raw_s, ck_s = np.inf, np.inf
+        for _ in range(args.repeat):
+            raw_s = min(raw_s, _timeit(lambda: _raw_read(path, kind), 1))
+            ck_s = min(ck_s, _timeit(lambda: read(path), 1))
         frame, meta = read(path)
         assert len(frame) == args.rows, (len(frame), args.rows)
         pq_path = work / f"{kind}.parquet"

@@ -358,8 +358,8 @@ def _read_body(source, sample: bytes, names: list[str], mapping: dict, layout: L
 
     decimal = _sniff_decimal(sample, delimiter)
     body_bytes = (lambda: source.bytes) if isinstance(source, _BodySource) else (lambda: source)
-    read_opts = pacsv.ReadOptions(column_names=names, encoding="utf8" if encoding.startswith("utf") else "latin1",
-                                  block_size=1 << 22)
+    # pyarrow's default 1 MB blocks: larger blocks parallelise worse on 2 cores
+    read_opts = pacsv.ReadOptions(column_names=names, encoding="utf8" if encoding.startswith("utf") else "latin1")
     parse_opts = pacsv.ParseOptions(delimiter=delimiter, quote_char='"', invalid_row_handler=on_invalid,
                                     ignore_empty_lines=True, newlines_in_values=False)
 
