@@ -534,7 +534,9 @@ def _loaded_pseudo_ocv(test: TestAnalysis, pts: pd.DataFrame, branch: str, *, st
         found = (bottom, int(steps[k - 1]), int(st["start_row"].iloc[k]), b)
         break
     if found is None:
-        return None
+        if top or model_tab is None:
+            return None
+        return _open_end_pseudo_ocv(test, pts, model_tab)
     bottom, other, a, b = found
     q = pts[pts["step"].astype(int) == other]
     if not len(q) or b - a < 10:
@@ -571,6 +573,50 @@ def _loaded_pseudo_ocv(test: TestAnalysis, pts: pd.DataFrame, branch: str, *, st
         return None
     return (np.concatenate([[lo_s], ps[keep], [hi_s]]), np.concatenate([[lo_v], pv[keep], [hi_v]]),
             float(start[0]))
+
+
+def _open_end_pseudo_ocv(test: TestAnalysis, pts: pd.DataFrame, model_tab: pd.DataFrame):
+    """Pseudo-OCV of a discharge to the cut-off that ends the record without a rest:
+    ``V + eta_model`` from the fitted R0 / RC, offset to match the OCV of the rest before it."""
+    st = test.steps
+    kinds = st["kind"].astype(str).to_numpy()
+    v_all = test.df["voltage_volt"].to_numpy(float)
+    v_min = float(np.nanmin(v_all))
+    k = len(st) - 1
+    while k > 0 and kinds[k] == "rest" and float(st["duration_s"].iloc[k]) < 60:
+        k -= 1
+    if k < 1 or kinds[k] not in ("cc_discharge", "pulse_discharge"):
+        return None
+    if abs(float(st["v_end_V"].iloc[k]) - v_min) > 0.02:
+        return None
+    # the last rest with an OCV point before it (pulses in between are simulated too)
+    ocv_steps = set(pts["step"].astype(int).tolist())
+    kr = k - 1
+    while kr >= 0 and not (kinds[kr] == "rest" and int(st["step"].iloc[kr]) in ocv_steps):
+        kr -= 1
+    if kr < 0 or k - kr > 6:
+        return None
+    q = pts[pts["step"].astype(int) == int(st["step"].iloc[kr])]
+    a0 = int(st["start_row"].iloc[kr + 1])
+    a, b = int(st["start_row"].iloc[k]), int(st["stop_row"].iloc[k])
+    if b - a < 10:
+        return None
+    eta = _model_overpotential(test.df["test_time_second"].to_numpy(float)[a0:b],
+                               np.nan_to_num(test.df["current_ampere"].to_numpy(float)[a0:b]),
+                               test.soc[a0:b], model_tab)
+    if eta is None or not np.all(np.isfinite(eta)):
+        return None
+    pv_all = v_all[a0:b] + eta
+    s0, v0 = float(q["soc"].iloc[0]), float(q["ocv_V"].iloc[0])
+    pv_all = pv_all + (v0 - pv_all[1])
+    sc = test.soc[a:b]
+    pv = pv_all[a - a0:]
+    order = np.argsort(sc)
+    ps, pv = sc[order], pv[order]
+    keep = ps < s0
+    if keep.sum() < 5:
+        return None
+    return np.concatenate([ps[keep], [s0]]), np.concatenate([pv[keep], [v0]]), s0
 
 
 def _cv_tail_extension(test: TestAnalysis, rest_step: int, tail_fraction: float = 0.3) -> float | None:
@@ -1215,6 +1261,18 @@ def _anchor_voltage_limits(tests, cap, user_capacity, t_ref_C, flags) -> float:
         t.ocv_points["soc"] = 1.0 - (top - t.ocv_points["soc"].to_numpy(float)) * cap / new_cap
         if e.s_hi is None:
             t.flags.append(f"{t.label}: SOC 1 left at the end of the CV charge ({'; '.join(e.notes)})")
+    if not user_capacity and new_cap == cap:
+        # no OCV anchor at the bottom: SOC 0 is the deepest state any test reached (a test
+        # that starts or ends below the reference's loaded cut-off would leave the tables)
+        lo = min(float(np.nanmin(t.soc)) for t in have)
+        if lo < -0.005:
+            grow = 1.0 - lo
+            for t in have:
+                t.soc = 1.0 - (1.0 - t.soc) / grow
+                t.ocv_points["soc"] = 1.0 - (1.0 - t.ocv_points["soc"].to_numpy(float)) / grow
+            flags.append(f"capacity {cap * grow:.4g} Ah: SOC 0 put at the deepest discharge of the tests "
+                         f"({cap:.4g} Ah counted in the reference test ended {-lo * cap:.3g} Ah higher)")
+            new_cap = cap * grow
     return new_cap
 
 
@@ -1236,8 +1294,15 @@ def _grid(tests, soc_grid):
                         extra.append(0.0)
                     if s.max() >= 0.98:
                         extra.append(1.0)
-            if t.ocv_at_0_V is not None:
+            if t.ocv_at_0_V is not None or (t.soc is not None and np.nanmin(t.soc) <= 0.02):
                 extra.append(0.0)
+            if t.soc is not None:
+                # the state at the lower cut-off and half-way to the lowest rest: the knee
+                # the loaded-curve pseudo-OCV resolves (see _open_end_pseudo_ocv)
+                v = t.df["voltage_volt"].to_numpy(float)
+                s_cut = float(t.soc[int(np.nanargmin(v))])
+                if 0 < s_cut < DEFAULT_SOC_GRID[0] - 0.01:
+                    extra += [s_cut, 0.5 * (s_cut + DEFAULT_SOC_GRID[0])]
             if t.ocv_at_1_V is not None:
                 extra.append(1.0)
         g = np.unique(np.round(np.concatenate([DEFAULT_SOC_GRID, np.round(np.asarray(extra, float) / 0.005) * 0.005]), 4))

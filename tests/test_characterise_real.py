@@ -8,9 +8,9 @@ Physically sensible results, and the figures measured with this code
   from the 40 s rests (anchor 16-21 s).  Only the 25 and 40 degC files are here; R0
   barely changes between them (anchor 1.57 -> 1.53 mOhm), so Ea(R0) over 25..40 degC
   is small (measured ~1.6 +- 0.6 kJ/mol); the anchor's ~13 kJ/mol needs the 10 degC test.
-  Validation RMSE within the measured OCV range: ~15 mV at 25 degC, 22 mV at 40 degC (the 60 s rest
-  logging leaves the fast pair to the 40 s rests and tau2 near its bounds; the
-  end of discharge below the last OCV point is extrapolated).
+  Validation RMSE over each whole file: 20.0 mV (25 degC) and 18.6 mV (40 degC), max 135 / 97 mV
+  (the 60 s rest logging leaves the fast pair to the 40 s rests and tau2 near its bounds; the
+  end of discharge below the last rest comes from the IR-corrected loaded curve).
 * Panasonic 18650PF 2.9 Ah (.mat, 5-pulse HPPC, -20..25 degC): Ea(R0) ~18 kJ/mol
   (anchor 20.5 over -20..25), R0 ~22 mOhm at 50 % SOC / 25 degC (anchor 20.7 at 1C;
   the table averages the 0.5..6C pulses, 4C/6C read higher), thermal CT ~50 J/K,
@@ -26,7 +26,7 @@ import warnings
 
 import numpy as np
 import pytest
-from conftest import shared_file
+from conftest import SAMPLE_DATA, shared_file
 
 from cyclerkit.arrhenius import fit_arrhenius
 from cyclerkit.characterise import characterise
@@ -35,14 +35,22 @@ NISSAN = "real_pulse_data/nissan_leaf_ornl_hppc"
 PANA = "real_pulse_data/panasonic_18650pf_kollmeyer_hppc"
 
 
+NISSAN_FILES = ("NissanLeaf-cell-Low-Current-HPPC-25C-2.csv", "NissanLeaf-cell-Low-Current-HPPC-40C-1.csv")
+
+
+def _nissan_files():
+    bundled = [SAMPLE_DATA / "nissan_leaf" / f for f in NISSAN_FILES]      # the README's sample
+    if all(p.exists() for p in bundled):
+        return [str(p) for p in bundled]
+    return [str(shared_file(NISSAN, f)) for f in NISSAN_FILES]
+
+
 @pytest.fixture(scope="module")
 def nissan():
-    files = [str(shared_file(NISSAN, f)) for f in ("NissanLeaf-cell-Low-Current-HPPC-25C-2.csv",
-                                                   "NissanLeaf-cell-Low-Current-HPPC-40C-1.csv")]
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        # ORNL's own analysis uses 32 Ah for these HPPC files (rated 33.1 Ah)
-        return characterise(files, temperatures_C=[25.0, 40.0], capacity_Ah=32.0)
+        # the README's command: no capacity given (SOC 0 = the deepest discharge of the two tests)
+        return characterise(_nissan_files(), temperatures_C=[25.0, 40.0])
 
 
 def test_nissan_tables_are_physical(nissan):
@@ -67,9 +75,10 @@ def test_nissan_tables_are_physical(nissan):
     ea = r.activation_energy("r0")
     assert 0 < ea.ea_J_per_mol < 10e3
     assert np.isfinite(ea.ea_stderr_J_per_mol)
-    v25 = r.validation[r.validation["temperature_C"] == 25.0].iloc[0]
-    assert v25["rmse_in_ocv_range_mV"] < 22            # measured 15.2 mV
-    assert v25["rmse_mV"] < 80                          # whole file incl. the extrapolated end of discharge
+    assert r.capacity_Ah == pytest.approx(32.6, abs=0.6)      # rated 33.1 Ah; ORNL uses 32 Ah
+    for _, v in r.validation.iterrows():
+        assert v["rmse_mV"] < 30, v                     # measured 20.0 (25 degC), 18.6 mV (40 degC)
+        assert v["max_error_mV"] < 200
 
 
 @pytest.mark.slow
