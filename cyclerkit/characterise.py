@@ -19,12 +19,23 @@ Pipeline
    :func:`spectrum.step_spectra`.  The capacity used for SOC everywhere is the
    user's, else the estimate of the test nearest 25 degC (so SOC is on one
    scale at all temperatures); each test's own estimate is reported.
+   With ``anchor="voltage_limits"`` (default) SOC 1 and 0 are then put where the
+   OCV reaches the highest and lowest voltage of the tests
+   (:func:`voltage_limit_ends`: the charge left after the CV end from its
+   current tail, the charge left at the loaded cut-off from the loaded slope),
+   each test anchored at its steeper end, and the capacity is the charge
+   between them; without a bottom anchor, SOC 0 is the deepest discharge seen.
 3. **Tables** on a SOC grid (default 0.05..0.95 step 0.05; ``soc_grid="measured"``
    uses the measured OCV points): OCV branches (PCHIP, :func:`ocv.ocv_table`),
    hysteresis, R0 (charge / discharge / mean of the two), R1, C1, tau1, R2, C2,
    tau2, fit RMSE, measured bandwidth and the model's.  Point values are
    interpolated linearly in SOC between measured points (near-duplicates
-   merged, inverse-variance weighted where standard errors exist); a grid point
+   merged, inverse-variance weighted where standard errors exist).  The OCV
+   knees next to the ends (10 % between rests where the curve bends most) come
+   from the IR-corrected loaded voltage of the CC step joining the rests, with
+   the fitted R0 / RC over-potential (:func:`_loaded_pseudo_ocv`, flagged
+   ``ocv_from_loaded_curve``); a branch not measured at a SOC is derived from
+   the other with the nearest measured hysteresis (``ocv_branch_derived``); a grid point
    up to ``max_extrapolation`` outside the measured range takes the nearest
    value and is flagged ``extrapolated``; further out the value is NaN (null in
    parameters.json = not measurable).  RC fits with a parameter at a bound are
