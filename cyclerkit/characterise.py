@@ -1686,7 +1686,8 @@ def summary_text(result: CharacterisationResult) -> str:
                      f"{np.nanmax(tab['fit_rmse_mV']):.3f} mV")
         if "n_rc_supported" in tab.columns and np.isfinite(tab["n_rc_supported"]).any():
             vals = tab["n_rc_supported"].dropna().astype(int).value_counts().sort_index()
-            L.append("  RC pairs the data supports (BIC): " + ", ".join(f"{k}: {v} SOC pts" for k, v in vals.items()))
+            L.append("  RC pairs the data supports (BIC): " + ", ".join(
+                f"{'none (every fit hit a bound)' if k == 0 else k}: {v} SOC pts" for k, v in vals.items()))
         bw = tab["bandwidth_Hz"]
         if np.isfinite(bw).any():
             L.append(f"  bandwidth (threshold 0.1) {np.nanmin(bw):.3g} .. {np.nanmax(bw):.3g} Hz -> tau_min "
