@@ -229,6 +229,19 @@ def test_files_at_one_temperature_are_one_test(cell):
     np.testing.assert_allclose(ts["r0_ohm"], tw["r0_ohm"], rtol=0.01)
 
 
+def test_quick_hppc_single_temperature(cell):
+    # the fast (not slow) accuracy check: one HPPC test as a DataFrame, no thermal fit
+    r = characterise([syn.hppc_test(cell, 25.0)], temperatures_C=25.0, thermal=False)
+    assert r.capacity_Ah == pytest.approx(cell.capacity_Ah, rel=0.005)
+    tab = r.table()
+    tru = syn.truth_table(cell, 25.0, tab["soc"].to_numpy())
+    m = ((tab["soc"] >= 0.15) & (tab["soc"] <= 0.9) & ~tab["extrapolated"]).to_numpy()
+    assert _rel(tab["r0_ohm"][m], tru["r0_ohm"][m]).max() < 0.03
+    assert _rel(tab["r1_ohm"][m], tru["r1_ohm"][m]).max() < 0.10
+    assert _rel(tab["tau1_s"][m], tru["tau1_s"][m]).max() < 0.10
+    assert r.validation["rmse_mV"].iloc[0] < 10
+
+
 def test_bad_input_messages(cell):
     # a plain capacity test: no pulses followed by rests -> what is missing is named
     df = syn.capacity_test(cell, 25.0, recharge=False)
