@@ -70,7 +70,7 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable, Sequence
+from typing import Any, Sequence
 
 import numpy as np
 import pandas as pd
@@ -779,11 +779,9 @@ def build_table(test: TestAnalysis, grid: np.ndarray, n_rc: int, *,
         first = build_table(test, grid, n_rc, max_extrapolation=max_extrapolation, threshold=threshold,
                             _model_tab=pd.DataFrame())
         keep = ["soc", "r0_ohm"] + [c for k in range(1, n_rc + 1) for c in (f"r{k}_ohm", f"tau{k}_s")]
-        n_flags = len(test.flags)
         out = build_table(test, grid, n_rc, max_extrapolation=max_extrapolation, threshold=threshold,
                           _model_tab=first[keep])
         test.flags[:] = list(dict.fromkeys(test.flags))
-        del n_flags
         return out
     model_tab = _model_tab if len(_model_tab) else None
     from . import ocv as _ocv
