@@ -26,7 +26,7 @@ def main(argv=None) -> int:
     args = ap.parse_args(argv)
 
     from cyclerkit import ecm, synthetic as syn
-    from cyclerkit.characterise import characterise
+    from cyclerkit.characterisation import characterise
 
     cell = syn.reference_cell("nmc")
     # the paper test at 0.1 s logging is ~0.9 M rows; scale the interval to hit --rows

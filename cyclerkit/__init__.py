@@ -22,7 +22,7 @@ def read(path, format=None, **kwargs):
 def characterise(paths, **kwargs):
     """Characterise a cell from one or more test files.
 
-    See :func:`cyclerkit.characterise.characterise`.
+    See :func:`cyclerkit.characterisation.characterise`.
     """
-    from .characterise import characterise as _characterise
+    from .characterisation import characterise as _characterise
     return _characterise(paths, **kwargs)

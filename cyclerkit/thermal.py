@@ -8,7 +8,7 @@ supplied by the caller; two estimates are provided:
 
 * :func:`irreversible_heat_W` ``= I (V - OCV)`` (cyclerkit sign, I > 0 charge:
   positive both ways), which needs only the measured voltage and the OCV at
-  the SOC -- the default of :mod:`cyclerkit.characterise`;
+  the SOC -- the default of :mod:`cyclerkit.characterisation`;
 * :func:`model_heat_W` ``= I^2 R0 + sum Vk^2/Rk`` from a fitted ECM.
 
 Fit, in two stages:

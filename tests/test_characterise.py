@@ -18,7 +18,7 @@ import pandas as pd
 import pytest
 
 from cyclerkit import synthetic as syn
-from cyclerkit.characterise import characterise
+from cyclerkit.characterisation import characterise
 from cyclerkit.ecm import CellModel
 from cyclerkit.errors import DataError
 from cyclerkit.parsers.writers import write_arbin_csv, write_maccor_txt
@@ -277,3 +277,13 @@ def test_cli_writes_outputs(tmp_path, cell, capsys):
     rc = main(["characterise", str(p), "--require-arrhenius", "--out", str(tmp_path / "o2")])
     assert rc == 2
     assert "two or more temperatures" in capsys.readouterr().err
+
+
+def test_package_function_survives_the_submodule_import():
+    """``cyclerkit.characterise`` stays the function after the pipeline
+    module has been imported (a submodule of the same name would shadow it)."""
+    import importlib
+
+    import cyclerkit
+    importlib.import_module("cyclerkit.characterisation")
+    assert callable(cyclerkit.characterise) and not isinstance(cyclerkit.characterise, type(importlib))

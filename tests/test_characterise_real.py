@@ -29,7 +29,7 @@ import pytest
 from conftest import SAMPLE_DATA, shared_file
 
 from cyclerkit.arrhenius import fit_arrhenius
-from cyclerkit.characterise import characterise
+from cyclerkit.characterisation import characterise
 
 NISSAN = "real_pulse_data/nissan_leaf_ornl_hppc"
 PANA = "real_pulse_data/panasonic_18650pf_kollmeyer_hppc"

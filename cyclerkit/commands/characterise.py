@@ -1,5 +1,5 @@
 """``cyclerkit characterise FILE [FILE ...]``: OCV-SOC, R0-SOC, RC pairs, Arrhenius and
-bandwidth from pulse/rest, HPPC or GITT tests (see :mod:`cyclerkit.characterise`)."""
+bandwidth from pulse/rest, HPPC or GITT tests (see :mod:`cyclerkit.characterisation`)."""
 from __future__ import annotations
 
 import argparse
@@ -48,7 +48,7 @@ def _inputs(args):
 
 
 def run(args: argparse.Namespace) -> int:
-    from ..characterise import characterise
+    from ..characterisation import characterise
     from ..errors import DataError
     grid = None
     if args.soc_grid:

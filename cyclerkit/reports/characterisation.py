@@ -18,7 +18,7 @@ import numpy as np
 from .._io import atomic_path
 
 if TYPE_CHECKING:  # pragma: no cover
-    from ..characterise import CharacterisationResult
+    from ..characterisation import CharacterisationResult
 
 
 def _plt():
