@@ -542,11 +542,13 @@ def recursive_least_squares(time_s: np.ndarray, current_A: np.ndarray, voltage_V
         P = (P - np.outer(k, Pphi)) / lam
         P = 0.5 * (P + P.T)                  # keep P symmetric against round-off
         out[n + offset] = th / scale
+    cols = ["time_s", "r0_ohm"] + [f"r{k + 1}_ohm" for k in range(n_rc)] + [f"tau{k + 1}_s" for k in range(n_rc)]
     rows = []
     for n in range(offset, len(t), max(int(map_every), 1)):
-        vals = _theta_to_params(out[n], n_rc, dt, "difference", ocv_drift)
-        rows.append([t[n]] + vals.tolist())
-    cols = ["time_s", "r0_ohm"] + [f"r{k + 1}_ohm" for k in range(n_rc)] + [f"tau{k + 1}_s" for k in range(n_rc)]
+        vals = np.asarray(_theta_to_params(out[n], n_rc, dt, "difference", ocv_drift), dtype=float).ravel()
+        row = np.full(len(cols) - 1, np.nan)  # a failed mapping returns fewer values
+        row[: min(vals.size, row.size)] = vals[: row.size]
+        rows.append([t[n]] + row.tolist())
     params = pd.DataFrame(rows, columns=cols)
     last = _theta_to_params(out[-1], n_rc, dt, "difference", ocv_drift)
     final = {"r0_ohm": float(last[0]), "r_ohm": last[1:n_rc + 1].tolist(), "tau_s": last[n_rc + 1:].tolist()}

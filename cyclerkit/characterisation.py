@@ -454,13 +454,13 @@ def fast_pair_fits(df: pd.DataFrame, steps: pd.DataFrame, fits: pd.DataFrame, n_
     longest = float(np.nanmax(fits["rest_s"].to_numpy(float))) if "rest_s" in fits.columns else np.nan
     for _, f in fits.iterrows():
         ab = {x for x in str(f["at_bound"] or "").split(",") if x}
-        if not all(f"tau{k}" in ab for k in range(1, n_rc + 1)):
-            continue
+        if not any(f"tau{k}" in ab for k in range(1, n_rc + 1)):
+            continue                  # the n-RC fit resolved its time constants
         rest = float(f.get("rest_s", np.nan))
-        # only rests too SHORT for two pairs (every tau at the rest/3 ceiling)
-        if not np.isfinite(rest) or not all(float(f[f"tau{k}_s"]) >= 0.8 * rest / 3 for k in range(1, n_rc + 1)):
-            continue
-        if np.isfinite(longest) and rest > 0.25 * longest:
+        # only rests too SHORT for n pairs: however the n-RC fit failed there
+        # (every tau at the rest/3 ceiling, or one collapsed onto the sampling
+        # floor), one pair is what such a rest can hold
+        if not np.isfinite(rest) or (np.isfinite(longest) and rest > 0.25 * longest):
             continue                  # a long rest whose fit failed is not a short-rest case
         k = pos.get(int(f["step"]))
         if k is None:
@@ -1053,6 +1053,25 @@ def pulses_table(test: TestAnalysis) -> pd.DataFrame:
 
 # =============================================================================== driver
 
+def _quiet_numpy(fn):
+    """Silence numpy's floating-point chatter (empty-slice means, NaN-only
+    medians) inside the pipeline: every such case is handled and flagged in
+    the result, and the warnings only confuse a reader of the CLI output."""
+    import functools
+    import warnings
+
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", category=RuntimeWarning,
+                                    message=r"(Mean of empty slice|All-NaN slice|invalid value|overflow|"
+                                            r"divide by zero|Degrees of freedom)")
+            with np.errstate(all="ignore"):
+                return fn(*args, **kwargs)
+    return wrapper
+
+
+@_quiet_numpy
 def characterise(paths: Sequence | str | Path | pd.DataFrame, *, capacity_Ah: float | None = None,
                  temperatures_C: Sequence[float] | float | None = None, n_rc: int = 2,
                  soc_grid: Sequence[float] | str | None = None, partial: bool = False, tz: str = "UTC",
@@ -1580,6 +1599,17 @@ def _validate(result: CharacterisationResult, partial: bool):
         lo = 0.0 if t.ocv_at_0_V is not None else (np.nanmin(ps) if ps is not None else -np.inf)
         hi = 1.0 if t.ocv_at_1_V is not None else (np.nanmax(ps) if ps is not None else np.inf)
         in_range = (t.soc >= lo - 1e-6) & (t.soc <= hi + 1e-6)
+        pulse_err = []
+        for a, b in _pulse_sets(t.steps):
+            if not (in_range[a] and in_range[b - 1]):
+                continue
+            ta = t.temperature_C
+            t0 = float(Tm[a]) if Tm is not None and np.isfinite(Tm[a]) else ta
+            r = ecm.simulate(model, time[a:b], cur[a:b], soc0=float(t.soc[a]), temperature0_C=t0, ambient_C=ta,
+                             thermal=use_thermal and Tm is not None)
+            pulse_err.append((r.voltage_V - v[a:b]) * 1e3)
+        pulse_err = np.concatenate(pulse_err) if pulse_err else np.zeros(0)
+        pulse_err = pulse_err[np.isfinite(pulse_err)]
         for fi in np.unique(t.file_index):
             m = (t.file_index == fi) & np.isfinite(err)
             if not m.any():
@@ -1590,13 +1620,55 @@ def _validate(result: CharacterisationResult, partial: bool):
                          "rmse_mV": float(np.sqrt(np.mean(err[m] ** 2))),
                          "max_error_mV": float(np.max(np.abs(err[m]))), "n_samples": int(m.sum()),
                          "rmse_in_ocv_range_mV": float(np.sqrt(np.mean(err[mr] ** 2))) if mr.any() else np.nan,
-                         "ocv_soc_range": f"{lo:.3f}..{hi:.3f}"})
+                         "ocv_soc_range": f"{lo:.3f}..{hi:.3f}",
+                         "rmse_pulses_mV": float(np.sqrt(np.mean(pulse_err ** 2))) if pulse_err.size else np.nan,
+                         "n_pulse_samples": int(pulse_err.size)})
         # decimated trace for the plots
         step = max(1, v.size // 20000)
         result.validation_traces[t.label] = pd.DataFrame({"time_s": time[::step], "voltage_V": v[::step],
                                                           "model_V": sim[::step], "error_mV": err[::step]})
     result.validation = pd.DataFrame(rows, columns=["file", "temperature_C", "rmse_mV", "max_error_mV",
-                                                    "n_samples", "rmse_in_ocv_range_mV", "ocv_soc_range"])
+                                                    "n_samples", "rmse_in_ocv_range_mV", "ocv_soc_range",
+                                                    "rmse_pulses_mV", "n_pulse_samples"])
+
+
+def _pulse_sets(steps: pd.DataFrame | None, long_rest_s: float = 600.0) -> list[tuple[int, int]]:
+    """Row ranges ``[a, b)`` of the pulse sets: from the first pulse after a
+    long rest (the cell relaxed, so the RC states start at zero) through the
+    short rests between pulses to the end of the last pulse or short rest.
+    This is where a 2-RC model is meant to be accurate, unlike hour-long CC
+    steps whose slow diffusion no 2-RC model holds."""
+    if steps is None or not len(steps) or "kind" not in steps.columns:
+        return []
+    kinds = steps["kind"].astype(str).to_numpy()
+    dur = steps["duration_s"].to_numpy(float)
+    a = steps["start_row"].to_numpy(int)
+    b = steps["stop_row"].to_numpy(int)
+    out = []
+    k = 1
+    while k < len(kinds):
+        if kinds[k].startswith("pulse") and kinds[k - 1] == "rest" and dur[k - 1] >= long_rest_s:
+            j = k
+            while j + 1 < len(kinds) and (kinds[j + 1].startswith("pulse") or
+                                          (kinds[j + 1] == "rest" and dur[j + 1] < long_rest_s)):
+                j += 1
+            out.append((int(a[k]), int(b[j])))
+            k = j + 1
+        else:
+            k += 1
+    return out
+    kinds = steps["kind"].astype(str).to_numpy()
+    a = steps["start_row"].to_numpy(int)
+    b = steps["stop_row"].to_numpy(int)
+    fitted = None if fits is None or "step" not in fits.columns else set(fits["step"].astype(int))
+    ids = steps["step"].to_numpy(int)
+    for k in np.flatnonzero(np.char.startswith(kinds.astype(str), "pulse")):
+        if k + 1 >= len(kinds) or kinds[k + 1] != "rest":
+            continue
+        if fitted is not None and int(ids[k + 1]) not in fitted:
+            continue
+        mask[a[k]:b[k + 1]] = True
+    return mask
 
 
 # =============================================================================== outputs
@@ -1634,7 +1706,8 @@ def parameters_dict(result: CharacterisationResult, *, include_validation: bool 
                       else None}
     out["voltage_limits_V"] = [_jnum(result.voltage_limits_V[0]), _jnum(result.voltage_limits_V[1])]
     out["validation"] = [] if not include_validation else [
-        {"file": str(r.file), "rmse_mV": _jnum(r.rmse_mV), "max_error_mV": _jnum(r.max_error_mV)}
+        {"file": str(r.file), "rmse_mV": _jnum(r.rmse_mV), "max_error_mV": _jnum(r.max_error_mV),
+         "rmse_in_ocv_range_mV": _jnum(r.rmse_in_ocv_range_mV), "rmse_pulses_mV": _jnum(r.rmse_pulses_mV)}
         for r in result.validation.itertuples()]
     out["source_files"] = [str(s) for s in result.source_files]
     return out
@@ -1724,7 +1797,8 @@ def summary_text(result: CharacterisationResult) -> str:
         for r in result.validation.itertuples():
             L.append(f"validation {Path(r.file).name}: RMSE {r.rmse_mV:.2f} mV, max |error| {r.max_error_mV:.1f} mV "
                      f"over {r.n_samples} samples; RMSE {_fmt(r.rmse_in_ocv_range_mV, '.2f', ' mV')} within the "
-                     f"measured OCV range (SOC {r.ocv_soc_range})")
+                     f"measured OCV range (SOC {r.ocv_soc_range}); RMSE {_fmt(r.rmse_pulses_mV, '.2f', ' mV')} "
+                     f"over the pulse sets, each from its relaxed start ({r.n_pulse_samples} samples)")
     if result.flags:
         L.append("")
         L.append("flags:")

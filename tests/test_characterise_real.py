@@ -77,8 +77,16 @@ def test_nissan_tables_are_physical(nissan):
     assert np.isfinite(ea.ea_stderr_J_per_mol)
     assert r.capacity_Ah == pytest.approx(32.6, abs=0.6)      # rated 33.1 Ah; ORNL uses 32 Ah
     for _, v in r.validation.iterrows():
-        assert v["rmse_mV"] < 30, v                     # measured 20.0 (25 degC), 18.6 mV (40 degC)
+        assert v["rmse_mV"] < 25, v                     # measured 19.8 (25 degC), 15.4 mV (40 degC)
         assert v["max_error_mV"] < 200
+        # the pulse sets, each from its relaxed start: what a 2-RC model is for
+        # (1 mV resolution, 0.5 s logging in the pulses); measured 5.5 and 6.7 mV
+        assert v["n_pulse_samples"] > 1000 and v["rmse_pulses_mV"] < 9, v
+    # pair 1 from the 40 s rests at both temperatures (1-RC refits), no bounded fallback
+    for T in (25.0, 40.0):
+        tab = r.table(T)
+        mid = tab[(tab["soc"] >= 0.2) & (tab["soc"] <= 0.9)]
+        assert mid["tau1_s"].between(8, 40).all(), (T, mid["tau1_s"].tolist())
 
 
 @pytest.mark.slow
