@@ -288,6 +288,8 @@ def load_parameter_values(json_path: str | Path):  # pragma: no cover - needs py
                 def f3(T, I, s, _x=(x1, x2, x3), _y=y, _n=name):
                     return pybamm.Interpolant(_x, _y, [T, I, s], _n)
                 values[name] = f3
+        elif isinstance(v, str):
+            continue  # descriptive entries ("chemistry"): ParameterValues.update takes numbers only
         else:
             values[name] = v
     pv = pybamm.ParameterValues("ECM_Example")

@@ -100,3 +100,26 @@ def test_pybamm_thevenin_runs(tmp_path):  # pragma: no cover - pybamm absent her
     model = pybamm.equivalent_circuit.Thevenin(options={"number of rc elements": 2})
     sol = pybamm.Simulation(model, parameter_values=pv).solve([0, 600])
     assert sol["Voltage [V]"].entries[-1] < sol["Voltage [V]"].entries[0]
+
+
+def test_pybamm_thevenin_matches_cyclerkit_ecm(tmp_path):  # pragma: no cover - needs pybamm
+    """Round trip: PyBaMM's Thevenin model on the exported set gives the
+    voltage cyclerkit's own ECM gives for the same parameters (C/10 so that
+    self-heating, modelled differently by the two, stays negligible)."""
+    pybamm = pytest.importorskip("pybamm")
+    from cyclerkit import ecm
+    from cyclerkit.export_pybamm import load_parameter_values
+    params = _params()
+    write_pybamm(params, tmp_path)
+    pv = load_parameter_values(tmp_path / "pybamm_parameters.json")
+    pv.update({"Current function [A]": 0.3, "Initial SoC": 0.8})
+    model = pybamm.equivalent_circuit.Thevenin(options={"number of rc elements": 2})
+    t_eval = np.linspace(0, 1200, 241)
+    sol = pybamm.Simulation(model, parameter_values=pv).solve(t_eval)
+    v_pybamm = sol["Voltage [V]"](t_eval)
+    cell = ecm.CellModel.from_parameters(params)
+    # cyclerkit sign: current > 0 charges, so PyBaMM's +0.3 A discharge is -0.3 A
+    ours = ecm.simulate(cell, t_eval, np.full(t_eval.size, -0.3), soc0=0.8, temperature0_C=25.0,
+                        ambient_C=25.0, thermal=False, hysteresis=False)
+    # first sample: PyBaMM's voltage at t=0 already includes -I*R0, ours too (current held from t=0)
+    np.testing.assert_allclose(v_pybamm[1:], ours.voltage_V[1:], atol=1.5e-3)
