@@ -37,7 +37,9 @@ def write_parquet(df: pd.DataFrame, meta: RecordMetadata | None, path: str | Pat
         md[META_KEY] = meta.to_json().encode()
     table = table.replace_schema_metadata(md)
     with atomic_path(path) as tmp:
-        pq.write_table(table, tmp, compression=compression)
+        # one row group: each column reads back as one contiguous chunk, so the
+        # conversion to pandas is zero-copy (two groups cost a concatenating copy)
+        pq.write_table(table, tmp, compression=compression, row_group_size=max(len(df), 1))
     return Path(path)
 
 
@@ -45,7 +47,9 @@ def read_parquet(path: str | Path) -> tuple[pd.DataFrame, RecordMetadata]:
     """Read a cyclerkit / BDF Parquet file; returns ``(DataFrame, RecordMetadata)``."""
     path = Path(path)
     try:
-        table = pq.read_table(path, memory_map=True)
+        # ParquetFile.read keeps one chunk per row group (read_table splits
+        # columns into many batches, which makes the pandas conversion copy)
+        table = pq.ParquetFile(path, memory_map=True).read()
     except Exception as exc:  # pyarrow raises ArrowInvalid / OSError variants
         raise ParseError(str(path), f"cannot read Parquet file: {exc}") from exc
     md = table.schema.metadata or {}
