@@ -399,12 +399,14 @@ def analyse_test(test: TestAnalysis, *, capacity_Ah: float | None, n_rc: int, pa
     return test
 
 
-def analyse_soc(test: TestAnalysis, capacity_Ah: float, eta: float, *, partial: bool) -> TestAnalysis:
-    """SOC trace (coulomb counting, :func:`soc.soc_trace`) and the OCV points."""
+def analyse_soc(test: TestAnalysis, capacity_Ah: float, eta: float, *, partial: bool,
+                soc0: float | None = None) -> TestAnalysis:
+    """SOC trace (coulomb counting, :func:`soc.soc_trace`) and the OCV points;
+    *soc0* (fraction) is the SOC of the first row where the user knows it."""
     from . import ocv, soc
     df, steps = test.df, test.steps
     test.soc = _stage(test, "SOC", partial, soc.soc_trace, df, capacity_Ah, coulombic_efficiency=eta,
-                      steps=steps)
+                      steps=steps, anchor="auto" if soc0 is None else float(soc0))
     if test.soc is None:
         return test
     test.soc = np.asarray(test.soc, float)
@@ -1078,7 +1080,7 @@ def characterise(paths: Sequence | str | Path | pd.DataFrame, *, capacity_Ah: fl
                  t_ref_C: float = 25.0, require_arrhenius: bool = False, validate: bool = True,
                  thermal: bool = True, group_tolerance_K: float = 3.0, max_extrapolation: float = 0.05,
                  spectrum_threshold: float = _spectrum.DEFAULT_THRESHOLD,
-                 anchor: str = "voltage_limits") -> CharacterisationResult:
+                 anchor: str = "voltage_limits", soc0: float | None = None) -> CharacterisationResult:
     """Characterise a cell from one or more test files.
 
     Parameters
@@ -1106,6 +1108,10 @@ def characterise(paths: Sequence | str | Path | pd.DataFrame, *, capacity_Ah: fl
         Raise :class:`DataError` if Ea cannot be fitted (single temperature).
     validate, thermal : bool
         Run the validation simulation / thermal fit.
+    soc0 : float, optional
+        SOC (fraction) of the first row of every file, for records that never
+        reach a full or an empty state (no CV charge, no discharge to the
+        cut-off); the SOC is then not re-anchored at the voltage limits.
     anchor : {"voltage_limits", "cycler"}
         SOC scale: ``"voltage_limits"`` puts SOC 1 and 0 where the OCV reaches
         the highest and lowest voltage of the tests (the charge left beyond the
@@ -1185,8 +1191,8 @@ def characterise(paths: Sequence | str | Path | pd.DataFrame, *, capacity_Ah: fl
     # ---- stage 2b: SOC and OCV points; SOC 0 / 1 anchored at the OCV voltage limits
     for t in tests:
         if t.steps is not None:
-            analyse_soc(t, cap, eta, partial=partial)
-    if anchor == "voltage_limits":
+            analyse_soc(t, cap, eta, partial=partial, soc0=soc0)
+    if anchor == "voltage_limits" and soc0 is None:
         cap = _anchor_voltage_limits(tests, cap, capacity_Ah is not None, t_ref_C, flags)
     # ---- stage 2c: everything else SOC-dependent
     for t in tests:

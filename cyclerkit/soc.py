@@ -83,13 +83,51 @@ def _full_charge_rows(steps: pd.DataFrame, v_max: float) -> np.ndarray:
     return steps["stop_row"].to_numpy()[full] - 1
 
 
-def _empty_rows(steps: pd.DataFrame, v_min: float) -> np.ndarray:
+def _empty_rows(steps: pd.DataFrame, v_min: float, df: pd.DataFrame | None = None) -> np.ndarray:
     """Last row of each CC/CV discharge step that ends at the lower cut-off
-    (a short pulse reaching the lowest voltage is not "empty")."""
+    (a short pulse reaching the lowest voltage is not "empty").
+
+    With the record *df*, a CC step must also end on the knee of the
+    discharge curve: a record that simply stops (or was cut) in the middle of
+    a discharge also ends at its lowest voltage, but on a flat slope, and
+    calling that 0 % SOC would shift every SOC silently."""
     kinds = steps["kind"].to_numpy().astype(str)
     dis = np.isin(kinds, ["cc_discharge", "cv_discharge"]) & \
         (steps["v_end_V"].to_numpy() <= v_min + LIMIT_TOL_V)
-    return steps["stop_row"].to_numpy()[dis] - 1
+    rows = steps["stop_row"].to_numpy()[dis] - 1
+    if df is None or not len(rows):
+        return rows
+    t = df["test_time_second"].to_numpy(dtype=float)
+    v = df["voltage_volt"].to_numpy(dtype=float)
+    starts = steps["start_row"].to_numpy()[dis]
+    # typical voltage slope of the record's CC discharges (V/s), for steps
+    # that lie wholly on the steep end of the curve
+    cc = kinds == "cc_discharge"
+    dur = steps["duration_s"].to_numpy(dtype=float)[cc]
+    dv = np.abs(steps["v_end_V"].to_numpy(dtype=float) - steps["v_start_V"].to_numpy(dtype=float))[cc]
+    ok = dur > 0
+    typical = float(np.median(dv[ok] / dur[ok])) if ok.any() else np.nan
+    keep = [k for k, (a, b) in enumerate(zip(starts, rows)) if kinds[dis][k] == "cv_discharge"
+            or _ends_on_knee(t[a:b + 1], v[a:b + 1], typical)]
+    return rows[keep]
+
+
+def _ends_on_knee(t: np.ndarray, v: np.ndarray, typical_slope: float = np.nan, ratio: float = 3.0) -> bool:
+    """The voltage falls at least *ratio* times faster over the last 5 % of
+    the step than over its middle half, or than the record's typical CC
+    discharge slope *typical_slope* (V/s): the cut-off knee."""
+    if t.size < 8 or not np.isfinite(t).all() or t[-1] <= t[0]:
+        return True  # too few samples to judge: keep the old rule
+    span = t[-1] - t[0]
+    mid = (t >= t[0] + 0.25 * span) & (t <= t[0] + 0.75 * span)
+    end = t >= t[-1] - 0.05 * span
+    if mid.sum() < 2 or end.sum() < 2:
+        return True
+    slope_mid = abs(np.polyfit(t[mid], v[mid], 1)[0])
+    slope_end = abs(np.polyfit(t[end], v[end], 1)[0])
+    if slope_end >= ratio * max(slope_mid, 1e-9):
+        return True
+    return bool(np.isfinite(typical_slope) and slope_end >= ratio * max(typical_slope, 1e-9))
 
 
 def estimate_capacity(df: pd.DataFrame, steps: pd.DataFrame | None = None, *,
@@ -122,7 +160,7 @@ def estimate_capacity(df: pd.DataFrame, steps: pd.DataFrame | None = None, *,
     v_min, v_max = float(np.nanmin(v)), float(np.nanmax(v))
     q = cumulative_charge_Ah(df)
     full = _full_charge_rows(steps, v_max)
-    empty = _empty_rows(steps, v_min)
+    empty = _empty_rows(steps, v_min, df)
     notes: list[str] = []
     discharges: list[float] = []
     pairs: list[tuple[int, int]] = []
@@ -198,14 +236,15 @@ def soc_anchor(df: pd.DataFrame, steps: pd.DataFrame | None = None) -> tuple[int
     full = _full_charge_rows(steps, v_max)
     if len(full):
         return int(full[0]), 1.0, f"end of the first CV charge (row {int(full[0])}) = 100 % SOC"
-    empty = _empty_rows(steps, v_min)
+    empty = _empty_rows(steps, v_min, df)
     if len(empty):
         return int(empty[0]), 0.0, f"end of the first discharge to the lower cut-off {v_min:.3f} V = 0 % SOC"
     kinds = steps["kind"].to_numpy().astype(str)
     if kinds[0] == "rest" and v[0] >= v_max - LIMIT_TOL_V:
         return 0, 1.0, f"record starts at rest at its highest voltage {v[0]:.3f} V = 100 % SOC"
     raise DataError("cannot anchor the SOC: the record has no CV-terminated charge, no discharge to a cut-off "
-                    "and does not start at rest at its top voltage; give the SOC of the first row (anchor=0.8)")
+                    "and does not start at rest at its top voltage; give the SOC of the first row (--soc0 0.8 on the "
+                    "command line, soc0=0.8 / anchor=0.8 in Python)")
 
 
 def soc_trace(df: pd.DataFrame, capacity_Ah: float, *, coulombic_efficiency: float = 1.0,
@@ -247,7 +286,7 @@ def soc_trace(df: pd.DataFrame, capacity_Ah: float, *, coulombic_efficiency: flo
             raise DataError("anchor='full' but the record has no CV-terminated charge")
         row, val = int(rows[0]), 1.0
     elif anchor == "empty":
-        rows = _empty_rows(steps, float(np.nanmin(v)))
+        rows = _empty_rows(steps, float(np.nanmin(v)), df)
         if not len(rows):
             raise DataError("anchor='empty' but no discharge step ends at the record's lowest voltage")
         row, val = int(rows[0]), 0.0

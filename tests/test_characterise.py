@@ -287,3 +287,28 @@ def test_package_function_survives_the_submodule_import():
     import cyclerkit
     importlib.import_module("cyclerkit.characterisation")
     assert callable(cyclerkit.characterise) and not isinstance(cyclerkit.characterise, type(importlib))
+
+
+def test_known_start_soc_for_a_record_without_full_or_empty(cell):
+    """An HPPC record cut to start at rest at 80 % SOC, after its CV charge and
+    before any cut-off: SOC cannot be anchored from the data, so the command
+    names --soc0; given it, R0 is recovered at the right SOC."""
+    run = syn.hppc_test(cell, 25.0, return_run=True)
+    df = run.frame()
+    true_soc = run.true_record()["soc"].to_numpy(float)
+    assert len(true_soc) == len(df)
+    # start in the 1 h rest before the pulse set near 80 % SOC, stop before the deep end
+    rest = df["step_type"].astype(str).to_numpy() == "REST"
+    start = int(np.flatnonzero(rest & (np.abs(true_soc - 0.8) < 0.02))[0])
+    stop = int(np.flatnonzero(true_soc < 0.3)[0])
+    cut = df.iloc[start:stop].drop(columns=["step_count"], errors="ignore").reset_index(drop=True)
+    cut["test_time_second"] -= cut["test_time_second"].iloc[0]
+    with pytest.raises(DataError, match="--soc0"):
+        characterise([cut], temperatures_C=25.0, capacity_Ah=cell.capacity_Ah, thermal=False, validate=False)
+    r = characterise([cut], temperatures_C=25.0, capacity_Ah=cell.capacity_Ah, thermal=False,
+                     soc0=float(true_soc[start]))
+    tab = r.table()
+    m = ((tab["soc"] >= 0.35) & (tab["soc"] <= 0.75) & ~tab["extrapolated"]).to_numpy()
+    assert m.sum() >= 3
+    tru = syn.truth_table(cell, 25.0, tab["soc"].to_numpy())
+    assert _rel(tab["r0_ohm"][m], tru["r0_ohm"][m]).max() < 0.03

@@ -17,6 +17,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("files", nargs="+", metavar="FILE", help="test files (FILE#RECORD for multi-record files)")
     p.add_argument("--capacity-Ah", type=float, default=None, dest="capacity_Ah",
                    help="cell capacity for SOC (default: from a full discharge in the data)")
+    p.add_argument("--soc0", type=float, default=None, metavar="FRACTION",
+                   help="SOC (0-1) of the first row, for records that never reach full or empty")
     p.add_argument("--temperature", type=float, nargs="+", default=None, metavar="C", dest="temperature",
                    help="test temperature in degC, one per file or one for all "
                         "(default: mean of the measured temperature column)")
@@ -59,7 +61,11 @@ def run(args: argparse.Namespace) -> int:
                 grid = [float(x) for x in args.soc_grid.split(",")]
             except ValueError:
                 raise DataError(f"--soc-grid: {args.soc_grid!r} is not 'measured' or a comma list of numbers")
+    if args.soc0 is not None and not 0.0 <= args.soc0 <= 1.0:
+        from ..errors import ConfigError
+        raise ConfigError(f"--soc0 must be a fraction between 0 and 1 (got {args.soc0})")
     result = characterise(_inputs(args), capacity_Ah=args.capacity_Ah, temperatures_C=args.temperature,
+                          soc0=args.soc0,
                           n_rc=args.rc, soc_grid=grid, partial=args.partial, tz=args.tz,
                           require_arrhenius=args.require_arrhenius)
     first = Path(args.files[0].partition("#")[0])
