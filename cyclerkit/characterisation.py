@@ -1663,18 +1663,6 @@ def _pulse_sets(steps: pd.DataFrame | None, long_rest_s: float = 600.0) -> list[
         else:
             k += 1
     return out
-    kinds = steps["kind"].astype(str).to_numpy()
-    a = steps["start_row"].to_numpy(int)
-    b = steps["stop_row"].to_numpy(int)
-    fitted = None if fits is None or "step" not in fits.columns else set(fits["step"].astype(int))
-    ids = steps["step"].to_numpy(int)
-    for k in np.flatnonzero(np.char.startswith(kinds.astype(str), "pulse")):
-        if k + 1 >= len(kinds) or kinds[k + 1] != "rest":
-            continue
-        if fitted is not None and int(ids[k + 1]) not in fitted:
-            continue
-        mask[a[k]:b[k + 1]] = True
-    return mask
 
 
 # =============================================================================== outputs
