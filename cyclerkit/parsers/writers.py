@@ -51,11 +51,7 @@ def write_arbin_csv(df: pd.DataFrame, path: str | Path, *, start_unix_s: float =
     """Write *df* as an Arbin MITS Pro CSV export (spaced dialect, UTF-8 BOM,
     a tab before each ``Date Time`` value, current positive on charge)."""
     n = len(df)
-    t = df["test_time_second"].to_numpy()
-    i = df["current_ampere"].to_numpy()
-    v = df["voltage_volt"].to_numpy()
-    step = df["step_id"].to_numpy() if "step_id" in df else np.ones(n, dtype=np.int64)
-    cyc = df["cycle_count"].to_numpy() if "cycle_count" in df else np.ones(n, dtype=np.int64)
+    t, i, v, step, cyc = _core(df, first_cycle=1)
     dt = np.diff(t, prepend=t[0])
     q = np.cumsum(i * dt) / 3600.0
     chg = np.cumsum(np.where(i > 0, i, 0) * dt) / 3600.0
@@ -87,6 +83,17 @@ def write_arbin_csv(df: pd.DataFrame, path: str | Path, *, start_unix_s: float =
     return _write_table(pa.table(cols), Path(path), bom=True)
 
 
+def _core(df: pd.DataFrame, *, first_cycle: int):
+    """Time (s), current (A, + charge), voltage (V), step number and cycle
+    number columns of a canonical frame; missing counters are constant (the
+    vendor's first cycle number)."""
+    n = len(df)
+    step = df["step_id"].to_numpy() if "step_id" in df else np.ones(n, dtype=np.int64)
+    cyc = df["cycle_count"].to_numpy() if "cycle_count" in df else np.full(n, first_cycle, dtype=np.int64)
+    return (df["test_time_second"].to_numpy(), df["current_ampere"].to_numpy(), df["voltage_volt"].to_numpy(),
+            step, cyc)
+
+
 def _step_start(t: np.ndarray, step: np.ndarray) -> np.ndarray:
     change = np.r_[True, step[1:] != step[:-1]]
     idx = np.maximum.accumulate(np.where(change, np.arange(len(t)), 0))
@@ -99,11 +106,7 @@ def write_maccor_txt(df: pd.DataFrame, path: str | Path, *, signed: bool = False
     separated, ``Test (Sec)``, current as a MAGNITUDE with ``State`` C/D/R
     unless *signed*)."""
     n = len(df)
-    t = df["test_time_second"].to_numpy()
-    i = df["current_ampere"].to_numpy()
-    v = df["voltage_volt"].to_numpy()
-    step = df["step_id"].to_numpy() if "step_id" in df else np.ones(n, dtype=np.int64)
-    cyc = df["cycle_count"].to_numpy() if "cycle_count" in df else np.zeros(n, dtype=np.int64)
+    t, i, v, step, cyc = _core(df, first_cycle=0)
     state = np.where(i > 0, "C", np.where(i < 0, "D", "R"))
     st0 = _step_start(t, step)
     dt = np.diff(t, prepend=t[0])
