@@ -14,15 +14,6 @@ from cyclerkit.segment import segment_steps
 from cyclerkit.soc import estimate_capacity, soc_trace
 
 
-@pytest.fixture(scope="module")
-def paper():
-    cell = sy.reference_cell("nmc", capacity_Ah=3.0, thermal=False)
-    run = sy.paper_pulse_rest_test(cell, 25.0, return_run=True)
-    df, truth = run.frame(), run.true_record()
-    s = segment_steps(df)
-    soc = soc_trace(df, 3.0, coulombic_efficiency=cell.coulombic_efficiency, steps=s)
-    return cell, df, truth, s, soc
-
 
 def test_ocv_points_match_true_branch_ocv(paper):
     cell, df, truth, s, soc = paper

@@ -111,15 +111,6 @@ def test_pulse_rest_fit_on_exact_ecm_response():
     assert fit.ocv_V == pytest.approx(3.7 + 0.25 * q[-1], abs=1e-3)
 
 
-@pytest.fixture(scope="module")
-def paper():
-    cell = sy.reference_cell("nmc", capacity_Ah=3.0, thermal=False)
-    run = sy.paper_pulse_rest_test(cell, 25.0, return_run=True)
-    df, truth = run.frame(), run.true_record()
-    s = segment_steps(df)
-    soc = soc_trace(df, 3.0, coulombic_efficiency=cell.coulombic_efficiency, steps=s)
-    return cell, df, truth, s, soc
-
 
 def _truth_at_rests(cell, s, truth, res):
     rows = s.set_index("step").loc[res["step"], "stop_row"].to_numpy() - 1
