@@ -1641,7 +1641,7 @@ def _validate(result: CharacterisationResult, partial: bool):
 def _pulse_sets(steps: pd.DataFrame | None, long_rest_s: float = 600.0) -> list[tuple[int, int]]:
     """Row ranges ``[a, b)`` of the pulse sets: from the first pulse after a
     long rest (the cell relaxed, so the RC states start at zero) through the
-    short rests between pulses to the end of the last pulse or short rest.
+    short rests between pulses to the end of the rest after the last pulse.
     This is where a 2-RC model is meant to be accurate, unlike hour-long CC
     steps whose slow diffusion no 2-RC model holds."""
     if steps is None or not len(steps) or "kind" not in steps.columns:
@@ -1650,14 +1650,18 @@ def _pulse_sets(steps: pd.DataFrame | None, long_rest_s: float = 600.0) -> list[
     dur = steps["duration_s"].to_numpy(float)
     a = steps["start_row"].to_numpy(int)
     b = steps["stop_row"].to_numpy(int)
+    # a logging gap (charge moved while nothing was recorded) ends a set
+    gap = steps["gap_before"].to_numpy(bool) if "gap_before" in steps.columns else np.zeros(len(kinds), bool)
     out = []
     k = 1
     while k < len(kinds):
-        if kinds[k].startswith("pulse") and kinds[k - 1] == "rest" and dur[k - 1] >= long_rest_s:
+        if kinds[k].startswith("pulse") and kinds[k - 1] == "rest" and dur[k - 1] >= long_rest_s and not gap[k]:
             j = k
-            while j + 1 < len(kinds) and (kinds[j + 1].startswith("pulse") or
-                                          (kinds[j + 1] == "rest" and dur[j + 1] < long_rest_s)):
+            while j + 1 < len(kinds) and not gap[j + 1] and (
+                    kinds[j + 1].startswith("pulse") or (kinds[j + 1] == "rest" and dur[j + 1] < long_rest_s)):
                 j += 1
+            if j + 1 < len(kinds) and kinds[j + 1] == "rest" and not gap[j + 1]:
+                j += 1                     # and the relaxation after the last pulse
             out.append((int(a[k]), int(b[j])))
             k = j + 1
         else:
