@@ -448,7 +448,8 @@ def _datetime_to_unix(sc: SourceColumn, layout: Layout, meta: RecordMetadata, tz
                 meta.conversions.append(f"'{hdr}' {unit} -> s (unit inferred from the wall clock)")
                 meta.conversions.append(f"unix_time_second = first '{sc.header}' ({fmt}, {tz}) + test time")
                 return u[0] + (test_time - test_time[i0]) * scale
-        meta.warn(f"wall clock '{sc.header}' and test time disagree by {drift:.1f} s over the test: "
+        meta.warn(f"wall clock '{sc.header}' and test time disagree by {drift:.1f} s over the test "
+                  f"({'the test was paused or suspended' if drift > 0 else 'the test clock ran ahead'}?): "
                   "unix_time_second taken from every timestamp")
     arr = full if time_only else as_text(raw)
     naive, fmt = parse_datetime(arr, formats, path=path, column=sc.header)
