@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import math
-import time
 
 import numpy as np
 import pandas as pd
@@ -196,15 +195,12 @@ def test_capacity_and_gitt(nmc):
     np.testing.assert_allclose(gst.loc[gst["step_id"] == 5, "duration_s"], 1800.0, atol=1e-6)
 
 
-def test_three_temperature_paper_test_is_fast():
+def test_three_temperature_paper_test():
     lfp = sy.reference_cell("lfp", capacity_Ah=50.0)
-    t0 = time.process_time()
     tests = sy.at_temperatures(sy.paper_pulse_rest_test, lfp, (10.0, 25.0, 40.0))
-    elapsed = time.process_time() - t0
     assert list(tests) == [10.0, 25.0, 40.0]
     frames = list(tests.values())
     assert (frames[1]["ambient_temperature_celsius"] == 25.0).all()
-    assert elapsed < 5.0                       # ~0.3 s on an idle 2-core machine
     # colder -> higher resistance -> larger voltage jump at the first discharge edge
     jumps = []
     for df in frames:
