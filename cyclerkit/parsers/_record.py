@@ -26,6 +26,26 @@ from ._layout import Column, Layout, StateSign
 _NUMERIC_KINDS = {"float", "int"}
 
 
+class LazyText:
+    """A text column whose first and last values are known and whose whole
+    content is read only when asked for (the wall clock of a large export)."""
+
+    def __init__(self, n_rows: int, first: str | None, last: str | None, loader: Callable[[], pa.Array]):
+        self.n_rows, self.first, self.last = n_rows, first, last
+        self._loader = loader
+        self._array: pa.Array | None = None
+
+    def __len__(self) -> int:
+        return self.n_rows
+
+    def load(self) -> pa.Array:
+        if self._array is None:
+            self._array = self._loader()
+            if len(self._array) != self.n_rows:
+                raise ParseError(None, "wall-clock column re-read with a different row count")
+        return self._array
+
+
 @dataclass
 class SourceColumn:
     """One source column ready for conversion."""
@@ -395,26 +415,38 @@ def _datetime_to_unix(sc: SourceColumn, layout: Layout, meta: RecordMetadata, tz
     path = meta.source_path
     formats = layout.datetime_formats or ("%Y-%m-%d %H:%M:%S", "%Y-%m-%dT%H:%M:%S")
     meta.timezone = tz
-    raw = sc.values.combine_chunks() if isinstance(sc.values, pa.ChunkedArray) else sc.values
-    if not isinstance(raw, pa.Array):
-        raw = pa.array(np.asarray(raw, dtype=object), type=pa.string(), from_pandas=True)
-    valid_mask = raw.is_valid().to_numpy(zero_copy_only=False)
-    if not valid_mask.any():
-        return np.full(len(raw), np.nan)
-    idx = np.flatnonzero(valid_mask)
-    def value(k: int) -> str:
-        return str(raw[k].as_py()).strip(" \t\r\"'")
-    # only the ends are needed when the test time is trusted; trim lazily
-    arr = None
+    lazy = sc.values if isinstance(sc.values, LazyText) else None
+    if lazy is not None and (lazy.first is None or lazy.last is None or test_time is None):
+        sc = SourceColumn(lazy.load(), sc.header, sc.unit, sc.spec)
+        lazy = None
+    if lazy is not None:
+        n = len(lazy)
+        ends = {0: lazy.first, n - 1: lazy.last}
+        idx = np.array([0, n - 1])
+        raw = None
+
+        def value(k: int) -> str:
+            return ends[k]
+    else:
+        raw = sc.values.combine_chunks() if isinstance(sc.values, pa.ChunkedArray) else sc.values
+        if not isinstance(raw, pa.Array):
+            raw = pa.array(np.asarray(raw, dtype=object), type=pa.string(), from_pandas=True)
+        n = len(raw)
+        valid_mask = raw.is_valid().to_numpy(zero_copy_only=False)
+        if not valid_mask.any():
+            return np.full(n, np.nan)
+        idx = np.flatnonzero(valid_mask)
+
+        def value(k: int) -> str:
+            return str(raw[k].as_py()).strip(" \t\r\"'")
     first_val = value(int(idx[0]))
     time_only = bool(re.fullmatch(r"\d{1,2}:\d{2}:\d{2}(?:\.\d+)?(?:\s*[AP]M)?", first_val, re.I))
     if time_only:
         if date_hint is None:
             meta.warn(f"column '{sc.header}' holds times without a date and the preamble has no test date: "
                       "no Unix time")
-            return np.full(len(arr), np.nan)
+            return np.full(n, np.nan)
         prefix = date_hint.strftime("%m/%d/%Y ")
-        full = pc.binary_join_element_wise(prefix, as_text(raw), "")
         value_plain = value
         value = lambda k: prefix + value_plain(k)  # noqa: E731
         formats = ("%m/%d/%Y %H:%M:%S", "%m/%d/%Y %H:%M:%S.%f", "%m/%d/%Y %I:%M:%S %p")
@@ -451,7 +483,10 @@ def _datetime_to_unix(sc: SourceColumn, layout: Layout, meta: RecordMetadata, tz
         meta.warn(f"wall clock '{sc.header}' and test time disagree by {drift:.1f} s over the test "
                   f"({'the test was paused or suspended' if drift > 0 else 'the test clock ran ahead'}?): "
                   "unix_time_second taken from every timestamp")
-    arr = full if time_only else as_text(raw)
+    if raw is None:  # lazily read clock: the whole column is needed after all
+        raw = lazy.load()
+        valid_mask = raw.is_valid().to_numpy(zero_copy_only=False)
+    arr = pc.binary_join_element_wise(prefix, as_text(raw), "") if time_only else as_text(raw)
     naive, fmt = parse_datetime(arr, formats, path=path, column=sc.header)
     if time_only:
         # a time-only column rolls over at midnight: add a day at every backwards jump

@@ -192,7 +192,8 @@ PREAMBLE_DATE_FORMATS = (
 
 
 def read_delimited(path: str | Path, layout: Layout, *, tz: str = "UTC", head: Head | None = None,
-                   header: HeaderMatch | None = None) -> tuple[pd.DataFrame, RecordMetadata]:
+                   header: HeaderMatch | None = None, lazy_clock: bool = True,
+                   ) -> tuple[pd.DataFrame, RecordMetadata]:
     """Read a delimited-text export described by *layout*.
 
     Returns the canonical DataFrame and its metadata; raises
@@ -260,14 +261,29 @@ def read_delimited(path: str | Path, layout: Layout, *, tz: str = "UTC", head: H
         meta.conversions.append(f"data rows have {nfields} of {len(header.headers)} header fields: the trailing "
                                 "header columns are empty" + (f" (lost: {lost})" if lost else ""))
 
-    table, dropped, line_of = _read_body(source, sample, names, mapping, layout, header.delimiter, path,
+    # The wall-clock column of a file that also has a test time is usually
+    # needed only at its two ends (unix time = first stamp + test time): leave
+    # it out of the bulk read - millions of strings - and read it only if the
+    # two clocks disagree.  Files with row problems take the plain path.
+    dt_spec = mapping.get("_datetime")
+    lazy = (lazy_clock and dt_spec is not None and dt_spec[2].kind == "datetime" and "test_time_second" in mapping
+            and isinstance(source, _BodySource) and layout.fixup is None)
+    bulk = {t: v for t, v in mapping.items() if not (lazy and t == "_datetime")}
+    table, dropped, line_of = _read_body(source, sample, names, bulk, layout, header.delimiter, path,
                                          first_line, head.encoding, line_numbers, header.headers)
+    if lazy and dropped:
+        return read_delimited(path, layout, tz=tz, head=head, header=header, lazy_clock=False)
     for msg in dropped:
         meta.warn(msg)
     if table.num_rows == 0:
         raise ParseError(path, f"no data rows after the header on line {header.line_index + 1}")
     cols: dict[str, SourceColumn] = {}
-    for target, (idx, unit, spec) in mapping.items():
+    if lazy:
+        idx, unit, spec = dt_spec
+        clock = _lazy_clock(path, source, sample, names, idx, dt_spec, layout, header, first_line, head,
+                            table.num_rows)
+        cols["_datetime"] = SourceColumn(clock, header.headers[idx], unit, spec)
+    for target, (idx, unit, spec) in bulk.items():
         name = names[idx]
         arr = table.column(name)
         if spec.kind in ("float", "int", "epoch", "excel"):
@@ -294,6 +310,36 @@ def read_delimited(path: str | Path, layout: Layout, *, tz: str = "UTC", head: H
     if dropped and any("truncated" in d for d in dropped):
         meta.extra["truncated"] = True
     return df, meta
+
+
+def _lazy_clock(path, source, sample, names, idx, spec, layout, header, first_line, head, n_rows):
+    """The wall-clock column as a :class:`~cyclerkit.parsers._record.LazyText`:
+    its first and last values from the first and last data lines, the whole
+    column read on demand with the same parser settings."""
+    from ._record import LazyText
+    d = header.delimiter.encode()
+
+    def field(line: bytes) -> str | None:
+        parts = line.rstrip(b"\r").split(d)
+        if len(parts) < len(names) - 1 or idx >= len(parts):
+            return None
+        text = parts[idx].decode("utf-8" if head.encoding.startswith("utf") else "latin-1", "replace")
+        text = text.strip(" \t\r\"'")
+        return text or None
+
+    first = next((ln for ln in sample.split(b"\n", 50)[:50] if ln.strip()), b"")
+    with open(path, "rb") as fh:
+        fh.seek(0, 2)
+        size = fh.tell()
+        fh.seek(max(source.offset, size - (1 << 16)))
+        tail = fh.read()
+    last = next((ln for ln in reversed(tail.split(b"\n")) if ln.strip()), b"")
+
+    def load() -> pa.Array:
+        t, _, _ = _read_body(source, sample, names, {"_datetime": spec}, layout, header.delimiter, path,
+                             first_line, head.encoding, None, header.headers)
+        return t.column(names[idx]).combine_chunks()
+    return LazyText(n_rows, field(first), field(last), load)
 
 
 def _prefilter(body: bytes, layout: Layout, first_line: int) -> tuple[bytes, np.ndarray]:
