@@ -964,7 +964,6 @@ def build_table(test: TestAnalysis, grid: np.ndarray, n_rc: int, *,
             fast = fast[(fast["at_bound"].astype(str) == "") & np.isfinite(fast["r1_ohm"].to_numpy(float))]
         labels = [set() for _ in range(grid.size)]
         sources = []
-        n_bounded_used = 0
         for k in range(1, n_rc + 1):
             names = {f"r{k}", f"tau{k}"}
             ok_k = np.array([not (names & a) for a in ab_sets])
@@ -976,7 +975,6 @@ def build_table(test: TestAnalysis, grid: np.ndarray, n_rc: int, *,
                 use, src = fast, "1-RC refits of short rests (tau up to the rest length)"
             else:
                 use, src = f, "fits with bounded parameters"
-                n_bounded_used += 1
             sources.append(f"pair {k}: {src}")
             s_use = use["soc"].to_numpy(float)
             for par, sec in ((f"r{k}_ohm", f"r{k}_stderr_ohm"), (f"tau{k}_s", f"tau{k}_stderr_s")):

@@ -135,6 +135,17 @@ def _fill_along_soc(tab: np.ndarray, soc: np.ndarray, name: str) -> np.ndarray:
     return out
 
 
+def _lerp_take(col: np.ndarray, i0: np.ndarray, i1: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """``col[i0] + (col[i1] - col[i0]) * w``, computed in place on the
+    gathered arrays (hot path of every table lookup)."""
+    a = col.take(i0)
+    v = col.take(i1)
+    v -= a
+    v *= w
+    v += a
+    return v
+
+
 @dataclass(eq=False)
 class CellModel:
     """Lookup-table N-RC equivalent-circuit model of one cell.
@@ -384,19 +395,9 @@ class CellModel:
                 b3 = b2 + 1
             for c in range(k):
                 col = tab[c]
-                a = col.take(base)
-                v = col.take(b1)
-                v -= a
-                v *= ws
-                v += a
-                lo[c] = v
+                lo[c] = _lerp_take(col, base, b1, ws)
                 if multi_t:
-                    a = col.take(b2)
-                    v = col.take(b3)
-                    v -= a
-                    v *= ws
-                    v += a
-                    hi[c] = v
+                    hi[c] = _lerp_take(col, b2, b3, ws)
         if key is not None:
             cache[key] = (lo, hi)
         return lo, hi

@@ -247,18 +247,3 @@ def step_count_from(key: np.ndarray) -> np.ndarray:
     if len(key) > 1:
         change[1:] = key[1:] != key[:-1]
     return np.cumsum(change).astype("int64")
-
-
-def add_step_count(df: pd.DataFrame) -> pd.DataFrame:
-    """Add ``step_count`` (starts at 1, +1 at every new step execution, never
-    repeats) from ``step_id`` changes, or from ``step_type`` changes when the
-    source has no step number."""
-    key = None
-    for c in ("step_id", "step_type"):
-        if c in df.columns:
-            key = df[c]
-            break
-    if key is None:
-        return df
-    df["step_count"] = step_count_from(key.to_numpy())
-    return df

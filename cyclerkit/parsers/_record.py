@@ -77,10 +77,6 @@ def as_text(values) -> pa.Array:
     return pc.if_else(pc.equal(arr, ""), pa.scalar(None, pa.string()), arr)
 
 
-def _float(arr: pa.Array) -> np.ndarray:
-    return pc.cast(arr, pa.float64(), safe=False).to_numpy(zero_copy_only=False)
-
-
 def parse_duration(values) -> np.ndarray:
     """Seconds from duration strings.
 

@@ -35,11 +35,6 @@ def _workbook(path: Path):
         raise ParseError(str(path), f"cannot open workbook: {exc}") from exc
 
 
-def sheet_rows(path: Path, name: str) -> list[list]:
-    wb = _workbook(path)
-    return wb.get_sheet_by_name(name).to_python(skip_empty_area=False)
-
-
 def read_xlsx(path: str | Path, *, tz: str = "UTC", sheet: str | None = None,
               ) -> tuple[pd.DataFrame, RecordMetadata]:
     """Read an Arbin or Neware workbook; returns ``(DataFrame, RecordMetadata)``."""
