@@ -271,7 +271,9 @@ def read_delimited(path: str | Path, layout: Layout, *, tz: str = "UTC", head: H
     bulk = {t: v for t, v in mapping.items() if not (lazy and t == "_datetime")}
     table, dropped, line_of = _read_body(source, sample, names, bulk, layout, header.delimiter, path,
                                          first_line, head.encoding, line_numbers, header.headers)
-    if lazy and dropped:
+    if lazy and not isinstance(line_of, LazyLineMapper):
+        # the slow path removed rows (repeated headers, bad cells): a separate
+        # read of the clock column would not line up with them
         return read_delimited(path, layout, tz=tz, head=head, header=header, lazy_clock=False)
     for msg in dropped:
         meta.warn(msg)
@@ -281,7 +283,7 @@ def read_delimited(path: str | Path, layout: Layout, *, tz: str = "UTC", head: H
     if lazy:
         idx, unit, spec = dt_spec
         clock = _lazy_clock(path, source, sample, names, idx, dt_spec, layout, header, first_line, head,
-                            table.num_rows)
+                            table.num_rows, last_line_kept=not dropped)
         cols["_datetime"] = SourceColumn(clock, header.headers[idx], unit, spec)
     for target, (idx, unit, spec) in bulk.items():
         name = names[idx]
@@ -312,7 +314,8 @@ def read_delimited(path: str | Path, layout: Layout, *, tz: str = "UTC", head: H
     return df, meta
 
 
-def _lazy_clock(path, source, sample, names, idx, spec, layout, header, first_line, head, n_rows):
+def _lazy_clock(path, source, sample, names, idx, spec, layout, header, first_line, head, n_rows,
+                last_line_kept: bool = True):
     """The wall-clock column as a :class:`~cyclerkit.parsers._record.LazyText`:
     its first and last values from the first and last data lines, the whole
     column read on demand with the same parser settings."""
@@ -339,7 +342,8 @@ def _lazy_clock(path, source, sample, names, idx, spec, layout, header, first_li
         t, _, _ = _read_body(source, sample, names, {"_datetime": spec}, layout, header.delimiter, path,
                              first_line, head.encoding, None, header.headers)
         return t.column(names[idx]).combine_chunks()
-    return LazyText(n_rows, field(first), field(last), load)
+    # a dropped last row makes the file's last line the wrong end: read the column
+    return LazyText(n_rows, field(first), field(last) if last_line_kept else None, load)
 
 
 def _prefilter(body: bytes, layout: Layout, first_line: int) -> tuple[bytes, np.ndarray]:
