@@ -239,7 +239,11 @@ class Layout:
     def missing_required(self, headers: list[str]) -> tuple[int, list["Column"]]:
         """``(columns found, required columns missing)`` for messages."""
         found = self.match_header(headers)
-        return len(found), [c for c in self.required if c.target not in found]
+        missing: dict[str, Column] = {}
+        for c in self.required:  # one entry per quantity (a layout may give it several spellings)
+            if c.target not in found:
+                missing.setdefault(c.target, c)
+        return len(found), list(missing.values())
 
     def column(self, target: str) -> Column:
         for c in self.columns:

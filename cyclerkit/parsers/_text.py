@@ -79,11 +79,14 @@ def read_head(path: str | Path, nbytes: int = HEAD_BYTES) -> Head:
 
 
 def looks_binary(head: Head) -> bool:
-    """True for content that is not text (NUL bytes or many control bytes)."""
+    """True for content that is not text: NUL bytes at the start or in more
+    than 1 % of the head (UTF-16, binary formats), or many control bytes.  A
+    text export with a few garbage bytes further on (a damaged last line) is
+    text: the reader drops that line with a warning."""
     sample = head.raw[:8192]
     if not sample:
         return False
-    if b"\x00" in sample:
+    if b"\x00" in sample[:512] or sample.count(b"\x00") > 0.01 * len(sample):
         return True
     ctrl = sum(1 for b in sample if b < 9 or 13 < b < 32)
     return ctrl > 0.05 * len(sample)
@@ -439,9 +442,12 @@ def _read_body(source, sample: bytes, names: list[str], mapping: dict, layout: L
         cursor = 0
         for number, text in invalid[:20]:
             lineno, cursor = _invalid_line(body, number, text, first_line, line_numbers, cursor)
-            where = f"line {lineno}" if lineno else "a line"
             nf = len(text.split(delimiter))
-            is_last = bool(text.strip()) and last_text.strip() == text.strip()
+            is_last = bool(text.strip()) and (last_text.strip() == text.strip() or
+                                              last_text.strip().startswith(text.strip()[:40]))
+            if lineno is None and is_last:
+                lineno = first_line + body.rstrip(b"\r\n").count(b"\n")
+            where = f"line {lineno}" if lineno else "a line"
             if is_last and nf == len(headers) < len(names):
                 # the other rows carry a trailing delimiter; this complete last row does not
                 table = _append_row(table, text, delimiter, names, include, types, decimal)
@@ -455,7 +461,8 @@ def _read_body(source, sample: bytes, names: list[str], mapping: dict, layout: L
             dropped.append(f"... {len(invalid) - 20} more rows with a wrong number of fields dropped")
     unterminated = (not _ends_with_newline(source.path)) if isinstance(source, _BodySource) else (
         not source.endswith(b"\n"))
-    if unterminated:
+    last_dropped = any("last row is cut off" in d for d in dropped)
+    if unterminated and not last_dropped:
         body = body_bytes()
         if body.strip() and _last_field_short(body, delimiter):
             lineno = first_line + body.count(b"\n")
