@@ -65,13 +65,14 @@ def procedure_to_dir(*, profile: str | Path, out_dir: str | Path, min_pulse_s: f
                      levels: int = 4, blocks: int | None = None, time_step_s: float = 1.0,
                      resample_s: float = 1.0, standing_as_rest: bool = True, thresholds: Any = None,
                      tolerances: Any = None, t_max_C: float = 60.0, plots: bool = True, mode: str = "current",
-                     v_min: float | None = None, v_max: float | None = None) -> Any:
+                     v_min: float | None = None, v_max: float | None = None,
+                     profile_label: str | None = None) -> Any:
     """Python equivalent of ``cyclerkit procedure``; returns the
-    :class:`cyclerkit.vehicle.procedure.Procedure`."""
+    :class:`cyclerkit.vehicle.procedure.Procedure`.  *profile_label* is the
+    profile's name recorded in procedure.json (default the *profile* path)."""
     from ..vehicle.phases import PhaseThresholds, battery_size_factor
     from ..vehicle.procedure import (Tolerances, min_pulse_for_window, min_pulse_from_parameters,
                                      procedure_from_profile, resample_profile)
-    import json
 
     from .._io import atomic_path, write_text_atomic
     from ..vehicle.profile import read_profile_parquet
@@ -79,10 +80,8 @@ def procedure_to_dir(*, profile: str | Path, out_dir: str | Path, min_pulse_s: f
     df, meta = read_profile_parquet(profile)
     cell_doc = None
     if cell is not None:
-        try:
-            cell_doc = json.loads(Path(cell).read_text())
-        except (OSError, ValueError) as exc:
-            raise DataError(f"{cell}: cannot read parameters.json: {exc}") from exc
+        from ..cell.params_io import read_parameters
+        cell_doc, _ = read_parameters(cell)  # checked: types, ranges, OCV rising with SOC
     n_par = int(meta.get("n_parallel", 1))
     n_ser = int(meta.get("n_series", 1))
     src_cap = meta.get("cell_capacity_Ah")
@@ -174,7 +173,7 @@ def procedure_to_dir(*, profile: str | Path, out_dir: str | Path, min_pulse_s: f
                   # pack current -> procedure current (1/n_parallel, x capacity ratio)
                   "battery_size_factor": (1.0 if scale == "pack" else
                                           factor / n_par if column == "cell_current_A" else factor)}
-    proc.source.update({"profile": str(profile), "cycle": meta.get("cycle"), "vehicle": meta.get("vehicle"),
+    proc.source.update({"profile": profile_label or str(profile), "cycle": meta.get("cycle"), "vehicle": meta.get("vehicle"),
                         "repetitions": meta.get("repetitions"), "soc_start": soc_start, "soc_end": soc_end,
                         "temperature_C": temp_C})
     if mode == "power":

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import difflib
 import math
+import numbers
 import sys
 from dataclasses import asdict, dataclass, fields, replace
 from importlib import resources
@@ -18,6 +19,7 @@ from typing import Any
 
 import numpy as np
 
+from .._io import read_config_text
 from ..errors import ConfigError
 from .motor import INDUCTION_LOSSES, PMSM_LOSSES, LossCoefficients, MotorMap, loss_model_map, read_map_csv
 
@@ -134,6 +136,12 @@ class PackConfig:
     thermal_resistance_K_per_W: float | None = None
 
     def __post_init__(self) -> None:
+        # one rule for the vehicle file, simulate_drive(soc0=...) and the CLI's --soc0
+        for key in ("soc0", "soc_min", "soc_max", "ambient_C"):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not isinstance(v, numbers.Real) or not math.isfinite(v):
+                raise ConfigError(f"[pack] {key}: expected a finite number, got {v!r}")
+            object.__setattr__(self, key, float(v))
         if int(self.n_series) < 1 or int(self.n_parallel) < 1:
             raise ConfigError(f"pack layout {self.n_series}s{self.n_parallel}p: needs >= 1 cell in series and "
                               "in parallel")
@@ -457,21 +465,6 @@ def _motor(m: dict, source: str, base_dir: Path | None) -> MotorMap:
         raise ConfigError(f"{source}: {exc}") from None
 
 
-def _read_toml_text(path: Path) -> str:
-    """The file as text: a clean :class:`ConfigError` naming the file when it
-    cannot be read or is not UTF-8 (TOML is UTF-8 by definition)."""
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise ConfigError(f"{path}: cannot read the vehicle file: {exc.strerror or exc}") from None
-    try:
-        return raw.decode("utf-8-sig")
-    except UnicodeDecodeError as exc:
-        line = raw[: exc.start].count(b"\n") + 1
-        raise ConfigError(f"{path}: not UTF-8 text (byte 0x{raw[exc.start]:02x} at line {line}, byte offset "
-                          f"{exc.start}); a vehicle file is TOML, which must be saved as UTF-8") from None
-
-
 def load_vehicle(name_or_path: str | Path = "paper-ev") -> VehicleConfig:
     """A preset (:data:`PRESETS`) or a vehicle TOML file.
 
@@ -492,7 +485,7 @@ def load_vehicle(name_or_path: str | Path = "paper-ev") -> VehicleConfig:
             close = difflib.get_close_matches(text, PRESETS, n=1)
             raise ConfigError(f"{path}: no such vehicle file, and not a preset ({', '.join(PRESETS)})"
                               + (f"; did you mean {close[0]!r}?" if close else ""))
-        raw = _read_toml_text(path)
+        raw = read_config_text(path, "vehicle file")  # UTF-8, else a ConfigError naming the line
         src, base = str(path), path.parent
     try:
         doc = tomllib.loads(raw)

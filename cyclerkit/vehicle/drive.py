@@ -38,6 +38,7 @@ METHOD.md section 5.
 from __future__ import annotations
 
 import logging
+import numbers
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -46,6 +47,7 @@ import pandas as pd
 
 from ..cell.model import CellModel
 from .battery import solve_pack
+from ..errors import ConfigError
 from .config import PackConfig, VehicleConfig
 from .drivecycles import DriveCycle
 from .motor import RPM
@@ -160,8 +162,16 @@ def simulate_drive(cycle: DriveCycle, vehicle: VehicleConfig, cell: Any, *,
     -------
     DriveResult
     """
+    if not isinstance(cycle, DriveCycle):
+        raise ConfigError(f"cycle: expected a DriveCycle (cyclerkit.load_cycle), got {type(cycle).__name__}")
+    if not isinstance(vehicle, VehicleConfig):
+        raise ConfigError(f"vehicle: expected a VehicleConfig (cyclerkit.load_vehicle), got {type(vehicle).__name__}")
     pack = vehicle.pack
+    for nm, val in (("soc0", soc0), ("ambient_C", ambient_C)):
+        if val is not None and (isinstance(val, bool) or not isinstance(val, numbers.Real)):
+            raise ConfigError(f"{nm}: expected a number, got {val!r}")
     if soc0 is not None:
+        # PackConfig checks the value itself: a fraction 0-1 inside the window (ConfigError)
         if soc0 > pack.soc_max:
             # a start above the window: its top follows the start (the pack is charged that far)
             log.warning(f"warning: soc0 {soc0:g} is above the vehicle's soc_max {pack.soc_max:g}: soc_max raised "
