@@ -125,6 +125,11 @@ def test_pack_layout_and_sizing_options(tmp_path, capsys):
                  "-o", str(tmp_path / "a")]) == 0
     s = _stats(tmp_path / "a")
     assert s["battery_pack"]["layout"] == "96s3p" and s["vehicle"]["pack"]["n_parallel"] == 3
+    # the power-mode profile of one cell is its own current x voltage: pack power / (96 x 3), not / 96
+    df, _ = read_profile_parquet(tmp_path / "a" / "profile.parquet")
+    np.testing.assert_allclose(df["cell_power_W"], df["cell_current_A"] * df["cell_voltage_V"], rtol=1e-9, atol=1e-6)
+    np.testing.assert_allclose(df["cell_power_W"] * 288, df["pack_power_W"], rtol=1e-12)
+    assert df["cell_power_W"].min() < -100          # a Leaf cell on UDDS peaks well above 100 W
     assert main(["simulate", "--cycle", "udds", "--pack-kWh", "24", "--pack-V", "300", "--no-plots",
                  "-o", str(tmp_path / "b")]) == 0
     s = _stats(tmp_path / "b")

@@ -148,11 +148,13 @@ def test_thermal_parameters_and_their_source():
     assert info["thermal"]["source"] == "vehicle file"
     assert (m.heat_capacity_J_per_K, m.thermal_resistance_K_per_W) == (900.0, 3.0)
     m, info = prepare_cell(iso, replace(pack, cell_format="pouch"))
-    cp, whkg, tau = THERMAL_DEFAULTS["pouch"]
-    c_t = cp * cell_energy_Wh(iso) / whkg
+    # the documented default (docs/vehicle.md): 1100 J/(kg K), 160 Wh/kg, tau 3600 s
+    assert THERMAL_DEFAULTS["pouch"] == (1100.0, 160.0, 3600.0)
+    c_t = 1100.0 * cell_energy_Wh(iso) / 160.0
     assert info["thermal"]["source"].startswith("default for pouch cells")
     assert m.heat_capacity_J_per_K == pytest.approx(c_t) and 700 < c_t < 900      # a ~0.78 kg pouch cell
-    assert m.heat_capacity_J_per_K * m.thermal_resistance_K_per_W == pytest.approx(tau)
+    assert m.heat_capacity_J_per_K * m.thermal_resistance_K_per_W == pytest.approx(3600.0)
+    assert 3.8 < m.thermal_resistance_K_per_W < 4.8          # docs: R_T ~ 4.3 K/W for the 2013 Leaf cell
     m, info = prepare_cell(iso, pack)
     assert info["thermal"]["source"].startswith("none (isothermal")
     assert m.isothermal
@@ -183,8 +185,12 @@ def test_warnings_outside_the_fitted_range():
     finally:
         log.removeHandler(seen)
     w = [x for x in res.warnings if x.startswith("cell temperature")]
-    assert len(w) == 1 and "fitted range 25.0..40.0 degC" in w[0] and "below by up to 3" in w[0]
+    # the ambient is 35 K below the fitted range; the cell warms by less than 2 K on one UDDS
+    assert len(w) == 1 and "fitted range 25.0..40.0 degC" in w[0] and "below by up to 35.0 K, for 1369 s" in w[0]
     assert "Arrhenius" in w[0] and any("cell temperature" in m for m in seen.messages)
+    hot = simulate_drive(load_cycle("udds"), load_vehicle("leaf"), cell, ambient_C=50.0)
+    w = [x for x in hot.warnings if x.startswith("cell temperature")]
+    assert len(w) == 1 and "above by up to 10." in w[0] and "below" not in w[0]
     ok = simulate_drive(load_cycle("udds"), load_vehicle("leaf"), cell, ambient_C=30.0)
     assert not ok.warnings
 
