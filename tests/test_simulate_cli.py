@@ -130,14 +130,16 @@ def test_pack_layout_and_sizing_options(tmp_path, capsys):
     np.testing.assert_allclose(df["cell_power_W"], df["cell_current_A"] * df["cell_voltage_V"], rtol=1e-9, atol=1e-6)
     np.testing.assert_allclose(df["cell_power_W"] * 288, df["pack_power_W"], rtol=1e-12)
     assert df["cell_power_W"].min() < -100          # a Leaf cell on UDDS peaks well above 100 W
-    assert main(["simulate", "--cycle", "udds", "--pack-kWh", "24", "--pack-V", "300", "--no-plots",
+    # paper-ev's own pack is 92s1p (about 300 V, 15 kWh): targets far from it
+    assert main(["simulate", "--cycle", "udds", "--pack-kWh", "40", "--pack-V", "400", "--no-plots",
                  "-o", str(tmp_path / "b")]) == 0
     s = _stats(tmp_path / "b")
     v_cell = s["battery_pack"]["nominal_voltage_V"] / s["vehicle"]["pack"]["n_series"]
-    assert s["vehicle"]["pack"]["n_series"] == round(300 / v_cell)
+    assert 3.1 < v_cell < 3.4                   # the bundled LFP cell's mean OCV
+    assert s["vehicle"]["pack"]["n_series"] == round(400 / v_cell) and s["vehicle"]["pack"]["n_parallel"] == 2
     # whole strings: the energy is the target to within half a string
     string_kWh = s["battery_pack"]["energy_kWh"] / s["vehicle"]["pack"]["n_parallel"]
-    assert abs(s["battery_pack"]["energy_kWh"] - 24) <= 0.5 * string_kWh and "rule" in s["battery_pack"]["sizing"]
+    assert abs(s["battery_pack"]["energy_kWh"] - 40) <= 0.5 * string_kWh and "rule" in s["battery_pack"]["sizing"]
     for bad in (["--pack", "96x2"], ["--pack", "96s2p", "--n-series", "90"], ["--pack-kWh", "24"],
                 ["--soc-min", "0.8", "--soc-max", "0.5"], ["--aux-W", "lots"], ["--aux-W=20:300,10:500"],
                 ["--interconnect-ohm", "-1"], ["--soc0", "0.95", "--soc-max", "0.9"],
@@ -183,6 +185,12 @@ def test_phase_rule_option_and_thermal_source(tmp_path, capsys):
     assert main(["simulate", "--cycle", "udds", "--phase-rule", "paper-table1", "--v-stand", "0", "--no-plots",
                  "-o", str(tmp_path / "q")]) == 0
     assert "modified" in _stats(tmp_path / "q")["thresholds"]["name"]
+    # the three options carry the rule by themselves: raw + the paper-table1 values gives its table
+    assert main(["simulate", "--cycle", "udds", "--phase-rule", "raw", "--v-stand", "0.5", "--a-cruise", "0.08",
+                 "--smoothing-s", "9", "--no-plots", "-o", str(tmp_path / "r")]) == 0
+    s = _stats(tmp_path / "r")
+    assert (s["standing_s"], s["accelerating_s"], s["cruising_s"], s["decelerating_s"]) == (190, 498, 253, 428)
+    assert s["thresholds"]["smoothing_window_s"] == 9.0
     capsys.readouterr()
 
 
