@@ -137,7 +137,7 @@ def test_interconnect_resistance_adds_to_every_cell():
     assert res.energy["battery_net_discharge_Wh"] == pytest.approx(base.energy["battery_net_discharge_Wh"], rel=1e-9)
 
 
-def test_thermal_parameters_and_their_source():
+def test_thermal_parameters_and_their_source(tmp_path):
     fit = reference_cell("nmc", capacity_Ah=33.1)
     iso = reference_cell("nmc", capacity_Ah=33.1, thermal=False)
     pack = PackConfig(n_series=96, n_parallel=2)
@@ -158,6 +158,13 @@ def test_thermal_parameters_and_their_source():
     m, info = prepare_cell(iso, pack)
     assert info["thermal"]["source"].startswith("none (isothermal")
     assert m.isothermal
+    # the same two keys read from a vehicle file's [pack]
+    text = PAPER.replace("n_parallel = 1\n", "n_parallel = 1\nheat_capacity_J_per_K = 700.0\n"
+                         "thermal_resistance_K_per_W = 2.5\n", 1)
+    assert text != PAPER
+    m, info = prepare_cell(iso, load_vehicle(_write(tmp_path, text)).pack)
+    assert info["thermal"]["source"] == "vehicle file"
+    assert (m.heat_capacity_J_per_K, m.thermal_resistance_K_per_W) == (700.0, 2.5)
     # the drive with a default thermal model warms the cell
     leaf = load_vehicle("leaf")
     res = simulate_drive(load_cycle("us06", repeat=2), leaf, iso)
