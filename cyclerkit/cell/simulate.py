@@ -116,29 +116,6 @@ def _check_time(time_s, current, name="current_A") -> tuple[np.ndarray, np.ndarr
     return t, i, dt
 
 
-def _as_series(x, n: int, name: str) -> np.ndarray:
-    a = np.asarray(x, dtype=float)
-    if a.ndim == 0:
-        return np.full(n, float(a))
-    if a.shape != (n,):
-        raise DataError(f"{name} must be a scalar or have the same length as time_s ({n}), got shape {a.shape}")
-    return a
-
-
-def _check_time(time_s, current, name="current_A") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    t = np.asarray(time_s, dtype=float)
-    if t.ndim != 1 or t.size == 0:
-        raise DataError("time_s must be a non-empty 1-D array")
-    i = _as_series(current, t.size, name)
-    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(i))):
-        raise DataError(f"time_s and {name} must be finite (NaN/inf found)")
-    dt = np.diff(t)
-    if np.any(dt < 0):
-        k = int(np.flatnonzero(dt < 0)[0])
-        raise DataError(f"time_s must be non-decreasing (goes back at sample {k + 1}: {t[k]} -> {t[k + 1]} s)")
-    return t, i, dt
-
-
 def _run(model: CellModel, mode: str, dt: np.ndarray, x: np.ndarray, ta: np.ndarray, *, soc0: float, T0: float,
          v0: np.ndarray, hysteresis0: float, thermal: bool, hysteresis: bool, temperature0_C: float | None,
          **limits: float) -> dict[str, np.ndarray]:
