@@ -57,23 +57,11 @@ def envelope(values: list, n_buckets: int = 2000) -> np.ndarray:
     """Row indices keeping the minimum and maximum of each of *values* in each of *n_buckets*
     equal runs of rows (every row when there are few): a long trace drawn at full height.
 
-    The reports' own copy of :func:`cyclerkit.characterisation.report_data.envelope_indices`,
-    so that drawing a vehicle report does not import the characterisation (lmfit, scipy)."""
-    n = len(values[0]) if values else 0
-    if n <= 4 * n_buckets:
-        return np.arange(n)
-    size = int(np.ceil(n / n_buckets))
-    base = np.arange(n_buckets) * size
-    out = [np.array([0, n - 1]), base[base < n]]
-    for v in values:
-        pad = np.full(size * n_buckets, np.nan)
-        pad[:n] = np.asarray(v, float)
-        blocks = pad.reshape(n_buckets, size)
-        ok = np.isfinite(blocks)
-        out += [(base + np.argmin(np.where(ok, blocks, np.inf), axis=1))[ok.any(axis=1)],
-                (base + np.argmax(np.where(ok, blocks, -np.inf), axis=1))[ok.any(axis=1)]]
-    idx = np.unique(np.concatenate(out))
-    return idx[idx < n]
+    :func:`cyclerkit.characterisation.report_data.envelope_indices`; that module imports only
+    numpy and pandas (the characterisation package is lazy), so a vehicle report pulls in no
+    fitting code."""
+    from ..characterisation.report_data import envelope_indices
+    return envelope_indices(values, n_buckets=n_buckets)
 
 
 def runs(mask: np.ndarray) -> list[tuple[int, int]]:
