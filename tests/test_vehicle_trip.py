@@ -15,7 +15,7 @@ from cyclerkit.cell.reference import reference_cell
 from cyclerkit.vehicle.config import PackConfig, load_vehicle
 from cyclerkit.vehicle.drive import simulate_drive
 from cyclerkit.vehicle.drivecycles import DriveCycle, load_cycle
-from cyclerkit.vehicle.trip import achieved_speed
+from cyclerkit.vehicle.trip import achieved_speed, voltage_break_off
 
 CELL_JSON = Path(__file__).resolve().parents[1] / "cyclerkit/data/cells/paper_lfp_50ah.json"
 
@@ -191,8 +191,52 @@ def test_voltage_limit_cuts_traction_and_ends_the_range(lfp):
     assert (p["force_shortfall_N"].to_numpy()[cut] > 0).all()
     assert (p["pack_voltage_V"].to_numpy()[cut] >= 92 * 3.22 - 1e-6).all()
     assert res.trip["range_end"] == "lower voltage limit"
-    assert res.trip["range_end_time_s"] == p["time_s"].to_numpy()[cut][0]
+    first = p["time_s"].to_numpy()[cut][0]
+    assert res.trip["first_voltage_cut_s"] == first
+    # the range ends where the vehicle leaves the trace (more than 2 km/h behind for 4 s or more), not at the
+    # first cut: from its end time the deficit stays above 2 km/h for at least 4 s
+    t_end = res.trip["range_end_time_s"]
+    assert t_end >= first
+    k = int(np.flatnonzero(p["time_s"].to_numpy() == t_end)[0])
+    deficit_kmh = 3.6 * (p["speed_m_s"] - p["speed_achieved_m_s"]).to_numpy()
+    assert (deficit_kmh[k:k + 4] > 2.0).all() and deficit_kmh[k - 1] <= 2.0
+    assert res.trip["range_km"] == pytest.approx(p["distance_m"].to_numpy()[:k].sum() / 1000, rel=1e-12)
     assert abs(balance_residual(res)) < 1e-9
+
+
+def test_a_voltage_sag_is_unmet_demand_not_the_end_of_the_range(lfp):
+    """Issue 11's cold start: US06 from full at -10 degC, the lower voltage
+    limit trims a few hard accelerations; the vehicle stays within 2 km/h of
+    the trace, so the range is not reached (it used to end at the first cut,
+    6.3 km into a 12.9 km cycle that was driven in full)."""
+    leaf = load_vehicle("leaf")
+    full = replace(leaf, pack=replace(leaf.pack, soc_max=1.0, soc0=1.0))
+    res = simulate_drive(load_cycle("us06"), full, lfp, ambient_C=-10.0)
+    p = res.profile
+    assert res.trip["first_voltage_cut_s"] is not None and res.trip["unmet"]["seconds"] > 0
+    assert 3.6 * (p["speed_m_s"] - p["speed_achieved_m_s"]).max() < 2.0
+    assert res.trip["range_km"] is None and res.trip["range_end"] is None
+    assert res.trip["range_estimate_km"] > 100
+
+
+def test_voltage_break_off_rule_by_hand():
+    dt = np.ones(10)
+    driven = np.ones(10, bool)
+    kmh = 1 / 3.6
+    #                    0    1    2    3    4    5    6    7    8    9
+    deficit = np.array([0.0, 1.0, 2.5, 3.0, 3.0, 2.5, 1.0, 0.0, 0.0, 0.0]) * kmh
+    cut_at_1 = np.zeros(10, bool)
+    cut_at_1[1] = True
+    assert voltage_break_off(deficit, dt, cut_at_1, driven) == 2          # 4 s above 2 km/h, opened by a cut
+    assert voltage_break_off(deficit, dt, np.zeros(10, bool), driven) is None   # a motor limit: no range end
+    cut_later = np.zeros(10, bool)
+    cut_later[8] = True                                                   # a cut after the vehicle caught up
+    assert voltage_break_off(deficit, dt, cut_later, driven) is None
+    short = deficit.copy()
+    short[5] = 1.9 * kmh                                                  # only 3 s above 2 km/h
+    assert voltage_break_off(short, dt, cut_at_1, driven) is None
+    assert voltage_break_off(deficit, np.full(10, 2.0), cut_at_1, driven) == 2 \
+        and voltage_break_off(short, np.full(10, 2.0), cut_at_1, driven) == 2   # 3 intervals of 2 s
 
 
 def test_battery_current_limit_balance(lfp):

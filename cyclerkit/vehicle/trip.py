@@ -20,11 +20,19 @@ increments (no loop).  Intervals after the pack went empty (SOC at
 of the achieved speed; energy per km is the battery energy over it.
 
 **Range** is the distance driven until the first of: the SOC reaching
-``soc_min`` (the trip ends there), or the lower voltage limit cutting the
-traction power (the trip goes on with less power; the range is where the
-pack first failed the cycle).  When neither happens, ``range_km`` is None
-and ``range_estimate_km`` extrapolates the cycle's energy per km over the
-usable SOC window (linear in SOC).
+``soc_min`` (the trip ends there), or the pack's lower voltage limit
+making the vehicle leave the speed trace: the achieved speed more than
+:data:`BREAK_OFF_KMH` below the trace for :data:`BREAK_OFF_S` consecutive
+seconds or more, in a stretch behind the trace in which the voltage limit
+cut the traction (a break-off rule in the manner of the chassis-dynamometer
+range tests; the values are the commonly quoted WLTP ones, not checked
+against the regulation text here).  The range ends where that stretch left
+the tolerance.  A voltage sag that only trims a hard acceleration (cold
+pack, full SOC) is unmet demand, reported apart, with the time of the
+first cut (``first_voltage_cut_s``), not the end of the range; a motor or
+controller limit never ends it.  When neither end is reached,
+``range_km`` is None and ``range_estimate_km`` extrapolates the cycle's
+energy per km over the usable SOC window (linear in SOC).
 
 Signs: battery power and current > 0 CHARGE (cyclerkit sign).
 """
@@ -34,6 +42,11 @@ from typing import Any
 
 import numpy as np
 import pandas as pd
+
+#: break-off of the range at the voltage limit: achieved speed this far below the trace, km/h ...
+BREAK_OFF_KMH = 2.0
+#: ... for at least this long, s (module docstring)
+BREAK_OFF_S = 4.0
 
 #: limit flags that are a failure to deliver the traction asked (not refused regeneration)
 TRACTION_FLAGS = ("limit_torque", "limit_power", "limit_speed", "limit_controller", "limit_battery_current",
@@ -155,6 +168,35 @@ def energy_balance(profile: pd.DataFrame | dict[str, np.ndarray]) -> dict[str, f
     }
 
 
+def voltage_break_off(deficit_m_s: np.ndarray, duration_s: np.ndarray, voltage_cut: np.ndarray,
+                      driven: np.ndarray) -> int | None:
+    """First interval where the vehicle leaves the speed trace because of
+    the pack's lower voltage limit (module docstring), or None.
+
+    A run of intervals with the achieved speed more than
+    :data:`BREAK_OFF_KMH` below the trace lasting :data:`BREAK_OFF_S` or
+    longer qualifies when a voltage cut (*voltage_cut*) lies in the
+    stretch behind the trace that contains it, from where the deficit
+    opened to the run's end.  Returns the run's first interval."""
+    n = deficit_m_s.size
+    idx = np.arange(n)
+    behind = (deficit_m_s > 1e-6) & driven
+    out = (deficit_m_s * 3.6 > BREAK_OFF_KMH) & driven
+    if not out.any():
+        return None
+    prev = np.concatenate(([False], out[:-1]))
+    nxt = np.concatenate((out[1:], [False]))
+    starts, ends = np.flatnonzero(out & ~prev), np.flatnonzero(out & ~nxt)
+    cd = np.concatenate(([0.0], np.cumsum(duration_s)))
+    long_enough = cd[ends + 1] - cd[starts] >= BREAK_OFF_S - 1e-9
+    # where the stretch behind the trace that holds each run began
+    opened = np.maximum.accumulate(np.where(behind & ~np.concatenate(([False], behind[:-1])), idx, 0))
+    cv = np.concatenate(([0], np.cumsum(voltage_cut)))
+    by_voltage = cv[ends + 1] - cv[opened[starts]] > 0
+    hit = np.flatnonzero(long_enough & by_voltage)
+    return int(starts[hit[0]]) if hit.size else None
+
+
 def trip_summary(profile: pd.DataFrame | dict[str, np.ndarray], energy: dict[str, float], *, soc0: float,
                  soc_min: float) -> dict[str, Any]:
     """Energy per km over the distance driven, range and its end condition,
@@ -187,8 +229,11 @@ def trip_summary(profile: pd.DataFrame | dict[str, np.ndarray], energy: dict[str
     if empty.any():
         ends.append((int(np.flatnonzero(empty)[0]), "soc_min"))
     volt = p["limit_battery_voltage"].astype(bool) & (p["unmet_power_W"] > 1e-9) & driven
+    out["first_voltage_cut_s"] = float(p["time_s"][np.flatnonzero(volt)[0]]) if volt.any() else None
     if volt.any():
-        ends.append((int(np.flatnonzero(volt)[0]), "lower voltage limit"))
+        k = voltage_break_off(p["speed_m_s"] - p["speed_achieved_m_s"], d, volt, driven)
+        if k is not None:
+            ends.append((k, "lower voltage limit"))
     if ends:
         k, why = min(ends)
         out.update({"range_km": float(cum[k - 1] / 1000.0) if k > 0 else 0.0, "range_end": why,
