@@ -49,6 +49,28 @@ def test_udds_procedure_matches(udds_profile, tau):
     assert len(proc.steps) <= 1369 / tau
 
 
+@pytest.mark.parametrize("cycle, tau", [("udds", 300.0), ("hwfet", 100.0), ("us06", 100.0), ("wltc", 450.0)])
+def test_long_tau_keeps_the_regen_charge_and_the_rms(cycle, tau):
+    """A cell whose 1/bandwidth is several minutes (large-format cells: 250-500 s) leaves room for
+    a few steps only; the regen of a cycle is then shorter than tau.  Its charge must still be in
+    the procedure (one step stretched to tau) and the RMS restored by trading rest time."""
+    cell = ecm.CellModel.from_parameters(CELL_JSON)
+    prof = simulate_drive(load_cycle(cycle), load_vehicle("paper-ev"), cell).profile
+    i, d = prof["cell_current_A"].to_numpy(), prof["duration_s"].to_numpy()
+    assert d[i > 0].sum() < 2 * tau or cycle == "wltc"      # the regen is short against tau
+    proc = procedure_from_profile(prof, min_pulse_s=tau)
+    cur = np.array([s.current_A for s in proc.steps])
+    durs = np.array([s.duration_s for s in proc.steps])
+    assert (durs >= tau).all() and durs.sum() == d.sum()
+    assert proc.matching["within_tolerance"], proc.matching["errors"]
+    ref = current_statistics(i, d)
+    got = current_statistics(cur, durs)
+    assert got["charge_Ah"] == pytest.approx(ref["charge_Ah"], rel=1e-6)
+    assert got["charge_throughput_Ah"] == pytest.approx(ref["charge_throughput_Ah"], rel=1e-6)
+    assert got["rms_current_A"] == pytest.approx(ref["rms_current_A"], rel=0.02)
+    assert cur.min() >= i.min() - 1e-9 and cur.max() <= i.max() + 1e-9
+
+
 def test_random_profiles_match_throughput_and_split():
     rng = np.random.default_rng(3)
     for _ in range(5):

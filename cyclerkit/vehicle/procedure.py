@@ -18,7 +18,12 @@ Algorithm (:func:`synthesize_procedure`)
 3. The levels are laid out as ``blocks`` identical "micro-trips"
    (rest -> accelerating -> cruising -> decelerating), every duration an
    integer multiple of ``time_step_s`` and at least ``min_pulse_s``; the rest
-   step absorbs the rounding so the total duration equals the profile's.
+   step absorbs the rounding so the total duration equals the profile's (where
+   there is too little rest, the longest levels give the time back, then a
+   group gets fewer levels).  A direction shorter than ``min_pulse_s`` in all
+   (the regen of a cycle on a cell with a tau of minutes) is one level
+   stretched to ``min_pulse_s`` with its charge kept; only where the profile
+   has no time for it does it become rest.
 4. Per direction (discharge, charge) the levels get an affine correction
    I' = a + b I that restores the profile's charge (Ah) and mean-square
    current of that direction exactly; hence the total charge throughput, the
@@ -27,6 +32,10 @@ Algorithm (:func:`synthesize_procedure`)
    are re-matched; a direction with a single level cannot carry extra
    mean-square, which is then handed to the other direction (total RMS
    still exact).  Where neither is possible the error shows in the report.
+   Where the levels are too few to carry the mean-square current (a long
+   tau averages the peaks away) and the sequence has rest time, the steps
+   are shortened (each keeping its charge, none below tau or beyond the
+   profile's peaks) and the rests lengthened until the RMS matches.
 5. The matching errors against the full profile are computed from the final
    steps and compared with the stated tolerances.
 
@@ -220,7 +229,8 @@ def synthesize_procedure(time_s: np.ndarray, duration_s: np.ndarray, current_A: 
                          blocks: int | None = None, max_blocks: int = 4, time_step_s: float = 1.0,
                          standing_as_rest: bool = True, tolerances: Tolerances = Tolerances(),
                          safety: dict[str, Any] | None = None,
-                         scale: dict[str, Any] | None = None, mode: str = "current") -> Procedure:
+                         scale: dict[str, Any] | None = None, mode: str = "current",
+                         _keep_short: bool = True, _levels0: int | None = None) -> Procedure:
     """Simplified CC pulse procedure matching the profile (see module docstring).
 
     Parameters
@@ -284,12 +294,17 @@ def synthesize_procedure(time_s: np.ndarray, duration_s: np.ndarray, current_A: 
         for k in keys[1:]:
             if d[groups[k]].sum() < tau and keys[0] in groups:
                 groups[keys[0]] = groups[keys[0]] | groups.pop(k)
-    # a whole direction shorter than tau cannot be represented: it becomes rest
+    # a whole direction shorter than tau (regen on a long-tau cell) keeps its charge in one step
+    # stretched to tau, the time taken from the rests; only where the profile has no time for that
+    # does it become rest (second attempt, below)
+    short_dirs = []
     for sgn in (-1, 1):
         ks = [k for k in groups if k[1] == sgn]
         if ks and sum(d[groups[k]].sum() for k in ks) < tau:
-            for k in ks:
-                rest_mask = rest_mask | groups.pop(k)
+            short_dirs.append(sgn)
+            if not _keep_short:
+                for k in ks:
+                    rest_mask = rest_mask | groups.pop(k)
 
     # 2./3. levels and blocks
     gdur = {k: float(d[m].sum()) for k, m in groups.items()}
@@ -311,16 +326,38 @@ def synthesize_procedure(time_s: np.ndarray, duration_s: np.ndarray, current_A: 
     rest_total = float(d[rest_mask].sum())
     # durations on the time grid, >= tau; rest absorbs the rounding
     steps_dur = [max(tau, round(pd_ / time_step_s) * time_step_s) for *_, pd_ in plan]
+    # no rest left to absorb the rounding up to tau: the longest steps give the time back (not
+    # below tau; step 4 restores their charge)
+    over = math.ceil((blocks * sum(steps_dur) - total) / blocks / time_step_s - 1e-9) * time_step_s
+    while over > 0:
+        j = int(np.argmax(steps_dur))
+        take = min(over, steps_dur[j] - tau)
+        if take <= 0:
+            break
+        steps_dur[j] -= take
+        over -= take
     drive_total = blocks * sum(steps_dur)
     rest_per_block_total = total - drive_total
     if rest_per_block_total < 0:
         # rounding up to tau made the driving part too long: drop one block
+        retry = dict(min_pulse_s=min_pulse_s, min_pulse_source=min_pulse_source,
+                     levels_per_group=levels_per_group, time_step_s=time_step_s,
+                     standing_as_rest=standing_as_rest, tolerances=tolerances, safety=safety, scale=scale,
+                     mode=mode)
+        retry["_levels0"] = _levels0 or levels_per_group
         if blocks > 1:
-            return synthesize_procedure(time_s, duration_s, current_A, phase, min_pulse_s=min_pulse_s,
-                                        min_pulse_source=min_pulse_source,
-                                        levels_per_group=levels_per_group, blocks=blocks - 1,
-                                        time_step_s=time_step_s, standing_as_rest=standing_as_rest,
-                                        tolerances=tolerances, safety=safety, scale=scale)
+            return synthesize_procedure(time_s, duration_s, current_A, phase, blocks=blocks - 1,
+                                        _keep_short=_keep_short, **retry)
+        n_max = max((sum(1 for x in plan if x[:2] == k) for k in groups), default=1)
+        if n_max > 1:
+            # fewer levels per group before any charge is given up: throughput first
+            retry["levels_per_group"] = n_max - 1
+            return synthesize_procedure(time_s, duration_s, current_A, phase, blocks=1,
+                                        _keep_short=_keep_short, **retry)
+        if short_dirs and _keep_short:
+            retry["levels_per_group"] = retry["_levels0"]
+            return synthesize_procedure(time_s, duration_s, current_A, phase, blocks=1, _keep_short=False,
+                                        **retry)
         rest_per_block_total = 0.0
     rest_steps = _split_rest(rest_per_block_total, blocks, tau, time_step_s)
     del rest_total
@@ -362,8 +399,11 @@ def synthesize_procedure(time_s: np.ndarray, duration_s: np.ndarray, current_A: 
         m_t = float(np.sum(i[sel] ** 2 * d[sel])) + carry
         levels[m] = _match_direction(levels[m], durs[m], q_t, m_t, sgn, bound=peaks[sgn])
         carry = m_t - float(np.sum(durs[m] * levels[m] ** 2))
+    # a level the matching set to zero is a rest too: its time may be traded
+    rest_seq = np.array([x[0] for x in seq], bool) | (levels == 0)
+    levels, durs = _compress_for_rms(levels, durs, rest_seq, float(np.sum(i * i * d)), tau, peaks, time_step_s)
     steps: list[Step] = []
-    for (is_rest, _lv, dur, ph_), val in zip(seq, levels):
+    for (is_rest, _lv, _dur, ph_), val, dur in zip(seq, levels, durs):
         if is_rest or val == 0:
             steps.append(Step("rest", 0.0, float(dur), ph_))
         else:
@@ -374,6 +414,52 @@ def synthesize_procedure(time_s: np.ndarray, duration_s: np.ndarray, current_A: 
     matching["blocks"] = blocks
     matching["levels_per_group"] = levels_per_group
     return Procedure(steps, matching, tau, min_pulse_source, scale or {}, safety or {}, {})
+
+
+def _compress_for_rms(levels: np.ndarray, durs: np.ndarray, is_rest: np.ndarray, m_target: float, tau: float,
+                      peaks: dict[int, float], step: float) -> tuple[np.ndarray, np.ndarray]:
+    """Shorten current steps (each keeping its charge: level x d / d') and give the time to the
+    rests until the mean-square current sum(t I^2) reaches *m_target* (A^2 s): the RMS a long
+    tau averages away (few, long levels) is restored where the sequence has rest time to trade.
+
+    The steps that can still shrink share a common factor s (sum(q^2/d) grows as 1/s); a step
+    stops at tau or where its level would pass the profile's peak in its direction, and the others
+    take the rest of the shortfall.  Durations stay on the *step* grid."""
+    act = ~is_rest & (levels != 0)
+    if not act.any() or not is_rest.any():
+        return levels, durs
+    q = levels * durs
+    d = durs.astype(float).copy()
+    tau_g = math.ceil(tau / step - 1e-9) * step
+    peak = np.where(levels < 0, peaks[-1], peaks[1])
+    # the shortest each step may be: tau, and no level beyond the profile's peak
+    d_min = np.where(act, np.maximum(tau_g, np.abs(q) / np.where(peak > 0, peak, np.inf)), d)
+    free = act & (d > d_min * (1 + 1e-12))
+    for _ in range(int(act.sum()) + 1):
+        shortfall = m_target - float(np.sum(np.divide(q[act] ** 2, d[act])))
+        if shortfall <= 1e-9 * m_target or not free.any():
+            break
+        m_free = float(np.sum(q[free] ** 2 / d[free]))
+        s = m_free / (m_free + shortfall)
+        hit = free & (d * s <= d_min)
+        if hit.any():
+            # the first step to reach its limit stops there; the others go on next round
+            s = float(np.max(d_min[hit] / d[hit]))
+        d[free] = np.maximum(d[free] * s, d_min[free])
+        free &= d > d_min * (1 + 1e-12)
+    new_d = durs.astype(float).copy()
+    new_d[act] = np.maximum(np.round(d[act] / step) * step, tau_g)
+    freed = float(np.sum(durs[act]) - np.sum(new_d[act]))
+    if freed <= 0:
+        return levels, durs
+    new_l = levels.astype(float).copy()
+    new_l[act] = q[act] / new_d[act]
+    # the freed time joins the rests in proportion to their length (their count and order kept)
+    r = np.flatnonzero(is_rest)
+    add = np.floor(freed * durs[r] / durs[r].sum() / step) * step
+    add[int(np.argmax(durs[r]))] += freed - add.sum()
+    new_d[r] = durs[r] + add
+    return new_l, new_d
 
 
 def _split_rest(total: float, blocks: int, tau: float, step: float) -> list[float]:
