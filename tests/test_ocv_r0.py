@@ -169,3 +169,15 @@ def test_real_lg_m50_misaligned_pulses():
         vals.append(on["r0_ohm"])
     assert np.median(vals) == pytest.approx(28.8e-3, rel=0.03)
     assert 25e-3 < min(vals) and max(vals) < 33e-3
+
+
+def test_a_programmed_rest_logged_a_little_short_counts(paper):
+    """A step lasts from its first to its last sample: a programmed 10 min rest logs as 599 s
+    (real PyBOP Samsung HPPC); one logging interval / 1 % is allowed for, no more."""
+    _, df, _, s, soc = paper
+    rest = s[s["kind"] == "rest"]
+    longest = float(rest["duration_s"].max())
+    n_long = int((rest["duration_s"] >= longest - 1e-6).sum())
+    assert len(ocv_points(df, s, soc, min_rest_s=longest * 1.005)) >= n_long
+    with pytest.raises(DataError, match="no rest of >="):
+        ocv_points(df, s, soc, min_rest_s=longest * 1.05 + 2 * float(rest["dt_median_s"].max()))

@@ -64,7 +64,8 @@ def ocv_points(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, *, min_re
     soc : ndarray
         SOC per row (:func:`cyclerkit.characterisation.soc.soc_trace`).
     min_rest_s : float
-        Shortest rest taken as relaxed (s).
+        Shortest rest taken as relaxed (s); a rest shorter by up to one logging interval or 1 %
+        (a programmed 10 min rest logged from its first to its last sample) counts.
     extrapolate : bool
         Fit a 2-RC relaxation to rests that directly follow a CC step or pulse
         and report its infinite-rest voltage as ``ocv_extrapolated_V`` (NaN when
@@ -91,7 +92,12 @@ def ocv_points(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, *, min_re
     if not len(rest_idx):
         raise DataError(f"no rest found in the record: OCV needs rests of at least {min_rest_s / 60:.0f} min "
                         "(current ~0) at several SOC")
-    long_idx = rest_idx[dur[rest_idx] >= min_rest_s]
+    # a step's duration runs from its first to its last sample: a programmed 10 min rest logged
+    # every dt (or on a coarser clock, or with a step change a sample late) lasts a little under
+    # 600 s, so one logging interval, at least 1 % of min_rest_s, is allowed for
+    dt = steps["dt_median_s"].to_numpy(dtype=float) if "dt_median_s" in steps else np.zeros(len(steps))
+    slack = np.maximum(np.nan_to_num(dt[rest_idx]), 0.01 * min_rest_s)
+    long_idx = rest_idx[dur[rest_idx] + slack >= min_rest_s]
     if not len(long_idx):
         raise DataError(f"no rest of >= {min_rest_s:.0f} s found (longest rest {dur[rest_idx].max():.0f} s): "
                         f"OCV needs rests of at least {min_rest_s / 60:.0f} min")
