@@ -16,7 +16,6 @@ from ..errors import DataError, ParseError
 from .model import Profile, Schedule, Step
 
 PROCEDURE_FORMAT = "cyclerkit.vehicle.procedure/1"
-PROFILE_META_KEY = b"cyclerkit"
 
 
 @dataclass
@@ -143,23 +142,8 @@ def read_profile(path: str | Path, *, mode: str = "current", capacity_Ah: float 
         return Drive([Step("profile", "drive profile", profile=prof)], mode="power" if prof.quantity == "power_W"
                      else "current", source={"file": str(path), "kind": "profile csv"},
                      expected=_expected(prof))
-    try:
-        import pyarrow.parquet as pq
-        table = pq.read_table(path)
-    except (OSError, ValueError) as exc:
-        raise DataError(f"{path}: cannot read profile Parquet: {exc}") from exc
-    raw = (table.schema.metadata or {}).get(PROFILE_META_KEY)
-    try:
-        meta = json.loads(raw) if raw else {}
-    except ValueError:
-        meta = None
-    if not isinstance(meta, dict):
-        raise DataError(f"{path}: the profile's cyclerkit metadata is damaged (not a JSON object); "
-                        "write it again with cyclerkit simulate")
-    df = table.to_pandas()
-    for col in ("time_s", "duration_s"):
-        if col not in df:
-            raise DataError(f"{path}: profile lacks column {col!r} (write it with cyclerkit simulate)")
+    from ..vehicle.profile import read_profile_parquet
+    df, meta = read_profile_parquet(path)  # DataError for an unreadable file or damaged metadata
     if len(df) == 0:
         raise DataError(f"{path}: the profile has no rows")
     ns = _number(meta.get("n_series", 1), f"{path}: metadata n_series", lo=1.0)
