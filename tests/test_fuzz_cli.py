@@ -573,6 +573,32 @@ def test_output_paths_that_cannot_be_written(tmp_path, base):
     cases.check()
 
 
+def test_failing_schedule_and_export_leave_the_folder_as_it_was(tmp_path, base):
+    """schedule simulates, synthesises and then refuses the export (a drive current beyond the rating):
+    none of the intermediate files appears; export likewise after its read-back; a later good run
+    owns exactly its files (manifest)."""
+    cases = Cases("schedule / export failing late")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "my_notes.txt").write_text("the user's own file")
+    o = cases.run(["schedule", "--cycle", "udds", "--cell", CELL_JSON, "--max-current-A", "1", "--to", "maccor",
+                   "-o", out], names=["rating", "A"], work=tmp_path, out=out, what="schedule beyond the rating")
+    assert o.rc == 1
+    o = cases.run(["export", base["proc"] / "procedure.json", "--to", "maccor", "--cell", CELL_JSON,
+                   "--max-current-A", "1", "-o", out], names=["rating", "A"], work=tmp_path, out=out,
+                  what="export beyond the rating")
+    assert o.rc == 1
+    cases.check()
+    assert sorted(q.name for q in out.iterdir()) == ["my_notes.txt"]
+    assert run_cli(["schedule", "--cycle", "udds", "--cell", CELL_JSON, "--max-current-A", "150", "--to",
+                    "maccor", "-o", out, "-q"]).rc == 0
+    from cyclerkit._io import read_manifest
+    written = set(read_manifest(out, "schedule"))
+    assert {"profile.parquet", "procedure.json", "cyclerkit_drive_test.000"} <= written
+    assert {q.name for q in out.iterdir()} == written | {"manifest.json", "my_notes.txt"}
+    assert not any(".tmp" in q.read_text(errors="replace") for q in out.glob("*.json"))
+
+
 # ------------------------------------------------------------------ batch and query
 @needs_shared
 def test_batch_of_mutated_exports_agrees_with_read(tmp_path):
