@@ -74,7 +74,8 @@ def remove_stale_temporaries(folder: Path, name: str) -> int:
     return removed
 
 
-def _write_error(target: Path, exc: OSError) -> OutputError:
+def write_error(target: Path, exc: OSError) -> OutputError:
+    """The :class:`OutputError` for an ``OSError`` writing *target*: names it, says why and the fix."""
     what = exc.strerror or str(exc)
     hint = {errno.ENOSPC: "free some disk space or choose another --out",
             errno.EFBIG: "the file exceeds a size limit (ulimit -f or the file system's); choose another --out",
@@ -87,14 +88,15 @@ def _write_error(target: Path, exc: OSError) -> OutputError:
     return OutputError(f"{target}: cannot write: {what} ({hint})")
 
 
-def _mkdir(folder: Path) -> None:
+def ensure_folder(folder: Path) -> None:
+    """Create *folder* (and its parents); a file in the way or a refused write is an :class:`OutputError`."""
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except FileExistsError:
         raise OutputError(f"{folder}: exists and is a file, not a folder; remove it or choose another --out") \
             from None
     except OSError as exc:
-        raise _write_error(folder, exc) from None
+        raise write_error(folder, exc) from None
 
 
 @contextlib.contextmanager
@@ -111,14 +113,14 @@ def atomic_path(target: str | os.PathLike) -> Iterator[Path]:
     ...     tmp.write_text("{}")
     """
     target = Path(target)
-    _mkdir(target.parent)
+    ensure_folder(target.parent)
     if target.is_dir():
         raise OutputError(f"{target}: is a folder; an output file of that name cannot be written")
     remove_stale_temporaries(target.parent, target.name)
     try:
         fd, name = tempfile.mkstemp(prefix=f".{target.name}.{os.getpid()}.", suffix=".tmp", dir=target.parent)
     except OSError as exc:
-        raise _write_error(target, exc) from None
+        raise write_error(target, exc) from None
     os.close(fd)
     tmp = Path(name)
     try:
@@ -130,7 +132,7 @@ def atomic_path(target: str | os.PathLike) -> Iterator[Path]:
         with contextlib.suppress(OSError):
             tmp.unlink()
         if isinstance(exc, OSError) and not isinstance(exc, CyclerkitError):
-            raise _write_error(target, exc) from None
+            raise write_error(target, exc) from None
         raise
 
 
@@ -237,12 +239,12 @@ def output_folder(target: str | os.PathLike, *, no_clobber: bool = False, comman
         if previous:
             raise OutputError(f"{target}: holds the outputs of an earlier {command or 'cyclerkit'} run "
                               f"({len(previous)} files, see {MANIFEST}); --no-clobber refuses to overwrite them")
-    _mkdir(target.parent)
+    ensure_folder(target.parent)
     remove_stale_temporaries(target.parent, target.name)
     try:
         tmp = Path(tempfile.mkdtemp(prefix=f".{target.name}.{os.getpid()}.", suffix=".tmp", dir=target.parent))
     except OSError as exc:
-        raise _write_error(target, exc) from None
+        raise write_error(target, exc) from None
     try:
         yield tmp
         _commit(tmp, target, no_clobber=no_clobber, command=command)
@@ -251,7 +253,7 @@ def output_folder(target: str | os.PathLike, *, no_clobber: bool = False, comman
         if isinstance(exc, OSError) and not isinstance(exc, CyclerkitError):
             where = Path(exc.filename) if isinstance(exc.filename, str) else None
             inside = where is not None and where.is_relative_to(tmp)
-            raise _write_error(target / where.relative_to(tmp) if inside else target, exc) from None
+            raise write_error(target / where.relative_to(tmp) if inside else target, exc) from None
         if isinstance(exc, OutputError) and str(tmp) in str(exc):
             # name the file the user asked for, not its temporary folder (which is gone)
             raise OutputError(str(exc).replace(str(tmp), str(target))) from None

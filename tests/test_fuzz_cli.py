@@ -26,7 +26,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import cyclerkit
-from cli_fuzz import Cases, Mutation, binary_mutations, body_lines, compare_rows, run_cli, text_mutations
+from cli_fuzz import (Cases, Mutation, binary_mutations, body_lines, compare_rows, run_cli, snapshot,
+                      text_mutations)
 from conftest import SHARED
 
 REPO = Path(__file__).resolve().parents[1]
@@ -266,11 +267,13 @@ def base(tmp_path_factory, hppc_csv):
                   "--max-current-A", "150", "-q"]):
         o = run_cli(argv)
         assert o.rc == 0, (argv, o.err, o.exc)
+    o = run_cli(["batch", REPO / "sample_data" / "exports", "-o", root / "cat", "-j", "1", "-q"])
+    assert o.rc in (0, 1) and (root / "cat" / "catalogue.duckdb").exists(), (o.err, o.exc)
     (root / "test.toml").write_text("[test]\nname = \"drive\"\nrepeat = 2\n\n[soc]\nstart = 0.8\n")
     (root / "limits.toml").write_text("[cell]\ncapacity_Ah = 50.0\nvoltage_min_V = 2.5\nvoltage_max_V = 3.65\n"
                                       "max_charge_current_A = 150.0\nmax_discharge_current_A = 150.0\n")
     (root / "map.toml").write_text("time = \"Test Time (s)\"\nvoltage = \"Voltage (V)\"\ncurrent = \"Current (A)\"\n")
-    return {"sim": sim, "proc": proc, "exp": exp, "root": root, "hppc": hppc_csv}
+    return {"sim": sim, "proc": proc, "exp": exp, "root": root, "hppc": hppc_csv, "cat": root / "cat"}
 
 
 def _text_or_binary_mutations(data: bytes, rng, n: int) -> list[Mutation]:
@@ -472,15 +475,15 @@ BASE_ARGV = {
     "schedule": ["--cycle", "udds", "--cell", "{cell}", "--max-current-A", "150", "--to", "maccor", "-o",
                  "{tmp}/o"],
     "batch": ["{exports}", "-o", "{tmp}/cat", "-j", "1"],
-    "query": ["{tmp}/cat", "select 1"],
-    "report": ["{sim}"],
+    "query": ["{cat}", "select path from files", "-o", "{tmp}/q.csv"],
+    "report": ["{sim}", "-o", "{tmp}/o", "--format", "html"],
 }
 
 
 def _argv(cmd: str, tmp: Path, base: dict, extra: list[str]) -> list[str]:
     files = {"arbin": REPO / "sample_data" / "exports" / "sample_data_arbin.csv", "tmp": tmp, "hppc": base["hppc"],
              "profile": base["sim"] / "profile.parquet", "procedure": base["proc"] / "procedure.json",
-             "cell": CELL_JSON, "exports": REPO / "sample_data" / "exports", "sim": base["sim"]}
+             "cell": CELL_JSON, "exports": REPO / "sample_data" / "exports", "sim": base["sim"], "cat": base["cat"]}
     return [cmd] + [a.format(**files) for a in BASE_ARGV[cmd]] + extra
 
 
@@ -496,7 +499,9 @@ def test_out_of_range_option_values_are_usage_errors(tmp_path, base, every):
                 continue
             work = _case_dir(tmp_path, k)
             k += 1
-            o = cases.run(_argv(cmd, work, base, [opt, v]), names=[opt], work=work, what=f"{cmd} {opt} {v!r}")
+            # an optional value (--report [html,pdf]) leaves '-inf' to argparse as an unknown option: named
+            o = cases.run(_argv(cmd, work, base, [opt, v]), names=[opt] + ([v] if v else []), work=work,
+                          what=f"{cmd} {opt} {v!r}")
             if o.rc != 2 or list(work.iterdir()):
                 cases.failures.append(f"[{cmd} {opt} {v!r}] exit {o.rc} (expected 2) or wrote {list(work.iterdir())}")
     assert k > 100 // every
@@ -535,8 +540,6 @@ def test_bad_string_options(tmp_path, base, quick):
                 k += 1
                 value = v.format(tmp=work)
                 argv = _argv(cmd, work, base, [opt, value])
-                if cmd == "query":
-                    continue
                 names = [opt, value.strip() or "''"] + ([Path(value).name] if "/" in value else [])
                 o = cases.run(argv, names=names, work=work, what=f"{cmd} {opt} {v!r}")
                 if opt == "--name" and o.rc == 0:
@@ -550,7 +553,8 @@ def test_output_paths_that_cannot_be_written(tmp_path, base):
     """-o naming an existing file (for a folder), a folder (for a file), a path under a file."""
     cases = Cases("output paths")
     k = 0
-    for cmd in ("convert", "characterise", "simulate", "procedure", "export", "schedule", "batch"):
+    for cmd in ("convert", "characterise", "simulate", "procedure", "export", "schedule", "batch", "query",
+                "report"):
         for kind in ("file", "folder", "under_file"):
             work = _case_dir(tmp_path, k)
             k += 1
@@ -561,14 +565,14 @@ def test_output_paths_that_cannot_be_written(tmp_path, base):
             else:
                 blocker.write_text("a file in the way")
             target = blocker / "x" if kind == "under_file" else blocker
-            if cmd == "convert" and kind == "folder":
-                target = blocker / "keep.txt.bdf.parquet"
+            if cmd in ("convert", "query") and kind == "folder":  # these write a file: a folder in its way
+                target = blocker / ("keep.txt.bdf.parquet" if cmd == "convert" else "q.csv")
                 target.mkdir()
             argv = _argv(cmd, work, base, [])
             i = argv.index("-o") + 1
             argv[i] = str(target)
             o = cases.run(argv, names=[str(blocker)], work=work, out=blocker, what=f"{cmd} -o {kind}")
-            if kind != "folder" and o.rc == 0:
+            if (kind != "folder" or cmd in ("convert", "query")) and o.rc == 0:
                 cases.failures.append(f"[{cmd} -o {kind}] exit 0 writing to {target}")
     cases.check()
 
@@ -697,18 +701,18 @@ def _kill_and_rerun(tmp_path: Path, argv_for, sig: int, delay_s: float | None, *
                                                         "or short of its manifest"]
     if out.exists():  # the kill came after the folder was moved into place: it must be whole
         bad += [f"after the kill: {b}" for b in complete()]
-    r = subprocess.run([sys.executable, "-m", "cyclerkit", *map(str, argv_for(out))], capture_output=True,
-                       text=True, env=dict(os.environ, PYTHONPATH=str(REPO)), timeout=600)
-    if r.returncode != 0:
-        bad.append(f"rerun exit {r.returncode}: {r.stderr[-300:]}")
+    r = run_cli(argv_for(out))  # in this process: the modules are imported already
+    if r.rc != 0 or r.exc is not None:
+        bad.append(f"rerun exit {r.rc}: {r.exc!r} {r.err[-300:]}")
     left = [q.name for q in tmp_path.rglob(".*")]
     if left:
         bad.append(f"after the rerun, temporaries left: {left}")
     return bad + complete()
 
 
-def _characterise_argv(src: Path):
-    return lambda out: ["characterise", src, "--temperature", "25", "--no-plots", "-o", out, "-q"]
+def _characterise_argv(src: Path, report: bool = False):
+    return lambda out: ["characterise", src, "--temperature", "25", "--no-plots", "-o", out, "-q"] + \
+        (["--report", "html"] if report else [])
 
 
 @pytest.mark.parametrize("sig", [signal.SIGKILL, pytest.param(signal.SIGTERM, marks=pytest.mark.slow)])
@@ -720,7 +724,8 @@ def test_characterise_killed_while_writing_leaves_no_trace(tmp_path, hppc_csv, s
 
 @pytest.mark.slow
 def test_characterise_killed_at_random_points(tmp_path, hppc_csv):
-    """Twelve SIGTERM / SIGKILL at seeded random points over a whole run (read, fits, write)."""
+    """Twelve SIGTERM / SIGKILL at seeded random points over a whole run (read, fits, write; half of them
+    with --report html, so during the report too)."""
     t0 = time.perf_counter()
     r = subprocess.run([sys.executable, "-m", "cyclerkit", *map(str, _characterise_argv(hppc_csv)(tmp_path / "ref"))],
                        capture_output=True, env=dict(os.environ, PYTHONPATH=str(REPO)), timeout=600)
@@ -734,7 +739,7 @@ def test_characterise_killed_at_random_points(tmp_path, hppc_csv):
         sig = (signal.SIGTERM, signal.SIGKILL)[k % 2]
         f = float(rng.uniform(0.1, 0.98))
         bad += [f"kill {k} ({sig.name} at {f:.2f} of {whole_s:.1f} s): {b}"
-                for b in _kill_and_rerun(work, _characterise_argv(hppc_csv), sig, f * whole_s)
+                for b in _kill_and_rerun(work, _characterise_argv(hppc_csv, report=k % 4 >= 2), sig, f * whole_s)
                 if not b.startswith("the run ended")]
     assert not bad, "\n".join(bad)
 
@@ -796,3 +801,182 @@ def test_report_of_damaged_folders(tmp_path, base):
             cases.run(["report", folder, "--format", "html", "-o", work / "rep"], names=[f.name, str(folder)],
                       work=work, what=f"{f.name} {m.kind}")
     cases.check()
+
+
+def test_report_of_damaged_cell_parameters(tmp_path):
+    """A characterise-style folder whose parameters.json is damaged (bytes, or a valid JSON of wrong values):
+    the report is written with the file listed as unreadable (a warning), or refused on one line."""
+    cases = Cases("report of parameters.json")
+    data = CELL_JSON.read_bytes()
+    docs = [m.data for m in _text_or_binary_mutations(data, np.random.default_rng(14), 6)]
+    docs += [_cell_edit(path, value) for path, value in CELL_EDITS[::2]] + [b"", b"[]", b"{}", b"null"]
+    for k, doc in enumerate(docs):
+        work = _case_dir(tmp_path, k)
+        folder = work / "results"
+        folder.mkdir()
+        (folder / "parameters.json").write_bytes(doc)
+        o = cases.run(["report", folder, "--format", "html", "-o", work / "rep"],
+                      names=["parameters.json", str(folder)], work=work, what=f"parameters.json {k}")
+        if o.rc == 0 and "parameters.json" not in o.err and doc != data:
+            try:
+                same = json.loads(doc) == json.loads(data)
+            except ValueError:
+                same = False
+            if not same:
+                cases.failures.append(f"[parameters.json {k}] a damaged file reported without a warning")
+    cases.check()
+
+
+def test_report_folder_arguments(tmp_path, base):
+    """DIR missing, a file, empty, holding only the user's files, a damaged manifest; -o inside DIR."""
+    cases = Cases("report arguments")
+    work = tmp_path
+    empty = work / "empty"
+    empty.mkdir()
+    junk = work / "junk"
+    junk.mkdir()
+    (junk / "notes.txt").write_text("mine")
+    afile = work / "afile.json"
+    afile.write_text("{}")
+    for d in (work / "missing", afile, empty, junk):
+        o = cases.run(["report", d], names=[str(d)], work=work, out=d, what=f"report {d.name}")
+        if o.rc == 0:
+            cases.failures.append(f"[report {d.name}] exit 0 for a folder without results")
+    sim = work / "sim"
+    shutil.copytree(base["sim"], sim)
+    (sim / "manifest.json").write_bytes(b"\x00{not json")
+    o = cases.run(["report", sim, "--format", "html"], names=[str(sim)], work=work, what="damaged manifest")
+    if o.rc != 0 or not (sim / "report.html").exists():
+        cases.failures.append(f"[damaged manifest] exit {o.rc}: {o.err[-300:]}")
+    o = cases.run(["report", sim, "--format", "html", "-o", sim / "sub"], names=[str(sim)], work=work,
+                  what="-o inside DIR")
+    cases.check()
+
+
+def _fail_report_write(monkeypatch) -> None:
+    """Make the write of report.html fail half-way as on a full disk (ENOSPC), everything else as usual."""
+    import errno
+
+    from cyclerkit import _io
+    real = _io.write_text_atomic
+
+    def write_text_atomic(target, text, encoding="utf-8"):
+        if Path(target).name != "report.html":
+            return real(target, text, encoding)
+        with _io.atomic_path(target) as tmp:
+            tmp.write_text(text[: len(text) // 2], encoding=encoding)
+            raise OSError(errno.ENOSPC, "No space left on device", str(tmp))
+    monkeypatch.setattr(_io, "write_text_atomic", write_text_atomic)
+
+
+@pytest.mark.parametrize("cmd", ["simulate", "procedure", "schedule", pytest.param("characterise",
+                                                                                marks=pytest.mark.slow)])
+def test_report_option_failing_late_leaves_the_folder(tmp_path, base, monkeypatch, cmd):
+    """--report whose report.html cannot be written (the disk fills up): exit 1 naming report.html, and the
+    output folder (a previous simulate run and the user's file) exactly as it was: nothing of the
+    command's other outputs either."""
+    cases = Cases(f"{cmd} --report failing")
+    out = tmp_path / "out"
+    shutil.copytree(base["sim"], out)
+    (out / "my_notes.txt").write_text("the user's own file")
+    argv = {"simulate": ["simulate", "--cycle", "udds", "--no-plots"],
+            "procedure": ["procedure", "--profile", out / "profile.parquet", "--no-plots"],
+            "schedule": ["schedule", "--cycle", "udds", "--cell", CELL_JSON, "--max-current-A", "150", "--to",
+                         "maccor"],
+            "characterise": ["characterise", base["hppc"], "--temperature", "25", "--no-plots"]}[cmd]
+    _fail_report_write(monkeypatch)
+    o = cases.run(argv + ["-o", out, "--report", "html", "-q"], names=["report.html"], work=tmp_path, out=out,
+                  what=f"{cmd} --report on a full disk")
+    cases.check()
+    assert o.rc == 1 and "No space left" in o.err, o.err
+    monkeypatch.undo()
+    # and the same command with a working disk: the report covers what the folder holds
+    assert run_cli(argv + ["-o", out, "--report", "html", "-q"]).rc == 0
+    html = (out / "report.html").read_text()
+    assert "Phase statistics" in html or cmd == "characterise"
+    if cmd == "procedure":  # the simulation beside the procedure is in the report, as 'cyclerkit report' shows
+        assert 'id="fig-procedure"' in html and 'id="fig-histogram"' in html
+        later = tmp_path / "later"
+        assert run_cli(["report", out, "--format", "html", "-o", later, "-q"]).rc == 0
+        assert (later / "report.html").read_bytes() == (out / "report.html").read_bytes()
+    from cyclerkit._io import read_manifest
+    assert {q.name for q in out.iterdir()} >= set(read_manifest(out)) | {"my_notes.txt"}
+    assert not [q.name for q in tmp_path.rglob(".*")]
+
+
+# ------------------------------------------------------------------ permissions
+def _without_root_powers():
+    """preexec_fn: drop the capabilities by which root reads and writes anything (CAP_DAC_OVERRIDE,
+    CAP_DAC_READ_SEARCH), so the file modes apply as to any user; nothing to do for another user."""
+    if os.geteuid() != 0:
+        return None
+    import ctypes
+    libc = ctypes.CDLL(None, use_errno=True)
+
+    def pre():
+        for cap in (1, 2):  # PR_CAPBSET_DROP: gone from the bounding set, so from the exec'd process
+            if libc.prctl(24, cap, 0, 0, 0) != 0:
+                raise OSError(ctypes.get_errno(), "prctl(PR_CAPBSET_DROP)")
+    return pre
+
+
+PERMISSION_CASES = {
+    "info unreadable": (["info", "{unreadable}"], "{unreadable}", None),
+    "convert -o read-only": (["convert", "{arbin}", "-o", "{ro}/a.bdf.parquet"], "{ro}", "{ro}"),
+    "convert folder -o read-only": (["convert", "{inputs}", "-o", "{ro}/conv"], "{ro}/conv", "{ro}"),
+    "simulate -o read-only folder": (["simulate", "--cycle", "udds", "--no-plots", "-o", "{rosim}"], "{rosim}",
+                                     "{rosim}"),
+    "simulate --cell unreadable": (["simulate", "--cycle", "udds", "--cell", "{cell}", "-o", "{tmp}/s"], "{cell}",
+                                   None),
+    "procedure -o under read-only": (["procedure", "--profile", "{profile}", "-o", "{ro}/p", "--no-plots"], "{ro}/p",
+                                     "{ro}"),
+    "batch -o under read-only": (["batch", "{inputs}", "-o", "{ro}/cat", "-j", "1"], "{ro}/cat", "{ro}"),
+    "query -o read-only": (["query", "{cat}", "select 1", "-o", "{ro}/q.csv"], "{ro}/q.csv", "{ro}"),
+    "report -o read-only folder": (["report", "{sim}", "--format", "html", "-o", "{rosim}"], "{rosim}", "{rosim}"),
+}
+QUICK_PERMISSIONS = ("info unreadable", "convert folder -o read-only", "simulate -o read-only folder",
+                     "batch -o under read-only")
+
+
+@pytest.mark.parametrize("quick", [True, pytest.param(False, marks=pytest.mark.slow)], ids=["quick", "all"])
+def test_permissions(tmp_path, base, quick):
+    """Unreadable inputs and read-only output folders (file modes, root's override dropped): exit 1 with one
+    line naming the path and saying why; the folder as it was; nothing hidden left."""
+    ro, rosim, inputs = tmp_path / "ro", tmp_path / "rosim", tmp_path / "in"
+    ro.mkdir()
+    shutil.copytree(base["sim"], rosim)
+    inputs.mkdir()
+    arbin = REPO / "sample_data" / "exports" / "sample_data_arbin.csv"
+    shutil.copy(arbin, inputs / "a.csv")
+    unreadable = tmp_path / "b.csv"
+    shutil.copy(arbin, unreadable)
+    cell = tmp_path / "cell.json"
+    shutil.copy(CELL_JSON, cell)
+    for p in (unreadable, cell):
+        p.chmod(0)
+    for p in (ro, rosim):
+        p.chmod(0o555)
+    files = {"unreadable": unreadable, "ro": ro, "rosim": rosim, "inputs": inputs, "cell": cell, "arbin": arbin,
+             "profile": base["sim"] / "profile.parquet", "cat": base["cat"], "sim": base["sim"], "tmp": tmp_path}
+    bad = []
+    try:
+        for name, (argv, named, out) in PERMISSION_CASES.items():
+            if quick and name not in QUICK_PERMISSIONS:
+                continue
+            argv = [a.format(**files) for a in map(str, argv)]
+            before = snapshot(Path(out.format(**files))) if out else None
+            p = _popen(argv + ["-q"], preexec_fn=_without_root_powers())
+            _, err = p.communicate(timeout=600)
+            err = err.decode()
+            lines = [ln for ln in err.splitlines() if ln.strip()]
+            if p.returncode != 1 or len(lines) != 1 or not lines[0].startswith("cyclerkit: error: "):
+                bad.append(f"[{name}] exit {p.returncode}, expected 1 with one error line: {err[-400:]!r}")
+            elif named.format(**files) not in lines[0] or "ermission" not in lines[0]:
+                bad.append(f"[{name}] the error does not name {named.format(**files)} and the cause: {lines[0]}")
+            if out and snapshot(Path(out.format(**files))) != before:
+                bad.append(f"[{name}] {out.format(**files)} changed")
+    finally:
+        for p in (ro, rosim):
+            p.chmod(0o755)
+    left = [str(q) for q in tmp_path.rglob(".*")]
+    assert not bad and not left, "\n".join(bad + [f"left: {left}"])

@@ -141,14 +141,18 @@ def _locked(folder: Path) -> Iterator[None]:
 
     A run that fails before writing anything into a catalogue folder it created
     removes the folder again (a mistyped -o leaves no empty catalogue behind)."""
+    from .._io import ensure_folder, write_error
     created = not folder.exists()
-    folder.mkdir(parents=True, exist_ok=True)
+    ensure_folder(folder)
     try:
         import fcntl
     except ImportError:  # Windows: no advisory locks here
         yield
         return
-    fh = open(folder / ".lock", "w")
+    try:
+        fh = open(folder / ".lock", "w")
+    except OSError as exc:  # a catalogue folder the user cannot write into
+        raise write_error(folder, exc) from None
     try:
         try:
             fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)

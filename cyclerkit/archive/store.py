@@ -175,6 +175,8 @@ class Journal:
         try:
             with atomic_path(target) as tmp:
                 pq.write_table(table, tmp, compression="zstd")
+        except OutputError:  # atomic_path named the file and the fix
+            raise
         except OSError as exc:
             raise OutputError(f"{target}: cannot write the catalogue journal: {exc.strerror or exc}") from exc
         return target
@@ -253,6 +255,8 @@ def _write_parquet(table: pa.Table, target: Path) -> None:
     try:
         with atomic_path(target) as tmp:
             pq.write_table(table, tmp, compression="zstd")
+    except OutputError:  # atomic_path named the file and the fix
+        raise
     except OSError as exc:
         raise OutputError(f"{target}: cannot write: {exc.strerror or exc}") from exc
 

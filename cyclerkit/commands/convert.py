@@ -11,8 +11,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..errors import CyclerkitError, UsageError
+from ..errors import CyclerkitError, OutputError, UsageError
 from ._common import add_read_options, emit, read_kwargs, warn_all
+
+_NO_CLOBBER = "--no-clobber refuses to overwrite it"
 
 HELP = "convert cycler exports to BDF Parquet (with metadata) or BDF CSV; folders convert every export in them"
 
@@ -102,9 +104,8 @@ def _outputs(args) -> list[tuple[Path, Path]]:
 
 def _write(df, meta, src, dst: Path, args) -> dict:
     """Write one record (a DataFrame or an Arrow table) and say what was done."""
-    from ..errors import OutputError
     if args.no_clobber and dst.exists():
-        raise OutputError(f"{dst}: exists; --no-clobber refuses to overwrite it")
+        raise OutputError(f"{dst}: exists; {_NO_CLOBBER}")
     if dst.name.endswith(".parquet"):
         from ..parsers.parquet import write_parquet
         write_parquet(df, meta, dst, compression=args.compression)  # a DataFrame or an Arrow table
@@ -164,8 +165,8 @@ def run(args: argparse.Namespace) -> int:
         try:
             recs = convert_one(src, dst, args)
         except CyclerkitError as exc:
-            if len(pairs) == 1:
-                raise
+            if len(pairs) == 1 or (isinstance(exc, OutputError) and not str(exc).endswith(_NO_CLOBBER)):
+                raise  # an output that cannot be written (permissions, full disk) fails the next file too
             failed.append({"input": str(src), "error": str(exc)})
             _log().error(f"error: {exc}")
             continue

@@ -289,6 +289,39 @@ def matching_text(proc: Any) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _report_of_folder(args: argparse.Namespace, tmp: Path) -> None:
+    """``--report``: render, into the temporary output folder *tmp*, the report of what ``--out`` will
+    hold once committed (the simulation beside it and these procedure files), as ``cyclerkit report
+    DIR`` would; a failing report thus leaves ``--out`` as it was.  The view is a hard-linked copy
+    inside *tmp* (same file system, no data copied), removed before the commit."""
+    import os
+    import shutil
+
+    from .._io import read_manifest
+    from ..reports import render_report
+    from .report import _warn
+    final = Path(args.out)
+    view = tmp / ".report_view"
+
+    def link(src: str, dst: str) -> None:
+        try:
+            os.link(src, dst)
+        except OSError:  # another file system (a mount point at --out) or no hard links there
+            shutil.copy2(src, dst)
+    try:
+        if final.is_dir():
+            stale = set(read_manifest(final, "procedure"))  # replaced or removed by this run's commit
+            shutil.copytree(final, view, copy_function=link, ignore=lambda d, names: [
+                n for n in names if n.startswith(".") or
+                str((Path(d) / n).relative_to(final)) in stale])
+        shutil.copytree(tmp, view, copy_function=link, dirs_exist_ok=True,
+                        ignore=lambda d, names: [n for n in names if n.startswith(".")])
+        done = render_report(view, tmp, formats=args.report, name=final.resolve().name)
+    finally:
+        shutil.rmtree(view, ignore_errors=True)
+    _warn(done, final.name)
+
+
 def run(args: argparse.Namespace) -> int:
     from ..vehicle.phases import PhaseThresholds
     from ..vehicle.procedure import Tolerances
@@ -305,14 +338,8 @@ def run(args: argparse.Namespace) -> int:
                                 standing_as_rest=not args.standing_as_cc, thresholds=th, tolerances=tol,
                                 t_max_C=args.t_max_C, plots=not args.no_plots, mode=args.mode,
                                 v_min=args.v_min, v_max=args.v_max)
-    if args.report:
-        # the report covers the whole folder (the simulation beside the procedure), so it is
-        # rendered from the committed folder, as 'cyclerkit report DIR' would
-        from ..reports import render_report
-        from .report import _warn
-        with output_folder(args.out, command="report") as tmp:
-            done = render_report(Path(args.out), tmp, formats=args.report, name=Path(args.out).resolve().name)
-        _warn(done, Path(args.out).name)
+        if args.report:
+            _report_of_folder(args, tmp)
     if args.json:
         emit(args, {"out": str(args.out), "steps": len(proc.steps), "min_pulse_s": proc.min_pulse_s,
                     "matching": proc.matching})

@@ -132,6 +132,14 @@ def _characterisation(folder: Path, res: Results, written: set[str]) -> None:
         if res.params is not None and not isinstance(res.params.get("tables", []), list):
             res.missing.append(("parameters.json", "the per-temperature tables", "'tables' is not a list"))
             res.params["tables"] = []
+        if res.params is not None:  # shown as saved, but a file the cell loader refuses is flagged
+            from ..cell.validate import check_parameters
+            from ..errors import ConfigError
+            try:
+                check_parameters(res.params, "parameters.json")
+            except ConfigError as exc:
+                res.missing.append(("parameters.json", "a cell model that simulate and procedure can load",
+                                    str(exc).removeprefix("parameters.json: ")))
     for path in sorted(folder.glob("table_*.csv")):
         df = _csv(path, "a parameter table", res, need=("soc",))
         if df is not None:
