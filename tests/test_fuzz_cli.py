@@ -980,3 +980,23 @@ def test_permissions(tmp_path, base, quick):
             p.chmod(0o755)
     left = [str(q) for q in tmp_path.rglob(".*")]
     assert not bad and not left, "\n".join(bad + [f"left: {left}"])
+
+
+def test_empty_input_folder(tmp_path):
+    """An empty folder (or one of the user's notes only) given as input: one line saying so, whatever -o is;
+    batch makes an empty catalogue and says that it found nothing."""
+    cases = Cases("empty input folder")
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    (empty / "notes.md").write_text("# my notes, not an export\n")
+    for argv in (["convert", empty, "-o", tmp_path / "one.bdf.parquet"], ["convert", empty, "-o", tmp_path / "c"],
+                 ["characterise", empty, "-o", tmp_path / "ch"], ["info", empty]):
+        o = cases.run(argv, names=[str(empty)], work=tmp_path, what=" ".join(map(str, argv[:1] + argv[2:])))
+        if o.rc == 0 or ("several inputs" in o.err):
+            cases.failures.append(f"[{argv[0]}] exit {o.rc}: {o.err.strip()}")
+    o = cases.run(["batch", empty, "-o", tmp_path / "cat", "-j", "1"], names=[str(empty)], work=tmp_path,
+                  what="batch")
+    if o.rc != 0 or "no cycler exports found" not in o.err or str(empty) not in o.err:
+        cases.failures.append(f"[batch] exit {o.rc}, expected 0 with a warning naming {empty}: {o.err.strip()}")
+    cases.check()
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["cat", "empty"]

@@ -60,6 +60,13 @@ def run(args: argparse.Namespace) -> int:
         cat = batch(args.roots, args.out, jobs=args.jobs, scheduler=args.scheduler, include=args.include,
                     exclude=args.exclude, recursive=args.recursive, characterise=args.characterise, tz=args.tz,
                     compression=args.compression, retry_failed=args.retry_failed, progress=progress)
+    if not (cat.done or cat.skipped or cat.failed):
+        import logging
+        logging.getLogger("cyclerkit").warning(
+            f"warning: no cycler exports found in {', '.join(map(str, args.roots))}"
+            + (f" ({cat.ignored} other file(s) ignored)" if cat.ignored else "")
+            + ("" if args.recursive else " (sub-folders not searched: --no-recursive)")
+            + f"; the catalogue {cat.folder} holds none")
     summary = {"catalogue": str(cat.folder), "done": cat.done, "skipped": cat.skipped, "failed": cat.failed,
                "ignored": cat.ignored, "cells_done": cat.cells_done, "cells_failed": cat.cells_failed,
                "seconds": round(cat.seconds, 3)}

@@ -78,15 +78,13 @@ def _outputs(args) -> list[tuple[Path, Path]]:
             raise UsageError(f"{out}: an output file must end in .bdf.parquet, .parquet or .bdf.csv "
                              "(or name a folder without an extension)")
         return [(inputs[0], out / output_name(inputs[0], ext))]
-    if is_file_name:
-        raise UsageError(f"{out}: several inputs need an output folder, not a file name")
-    if out.exists() and not out.is_dir():
+    if out.exists() and not out.is_dir() and not is_file_name:
         raise UsageError(f"{out}: exists and is a file; several inputs need an output folder")
     pairs: list[tuple[Path, Path]] = []
     for p in inputs:
         if p.is_dir():
             files = _candidates(p, args.recursive, skip=out)
-            if not files:
+            if not files and len(inputs) > 1:  # one empty folder is the error below
                 _log().warning(f"warning: {p}: no cycler exports in this folder"
                              + ("" if args.recursive else " (sub-folders are converted with -r)"))
             pairs += [(f, out / f.relative_to(p).parent / output_name(f, ext)) for f in files]
@@ -98,7 +96,12 @@ def _outputs(args) -> list[tuple[Path, Path]]:
             pairs[i] = (src, dst.with_name(src.name + ext))
         seen[pairs[i][1]] = src
     if not pairs:
-        raise CyclerkitError(f"no cycler exports found in {', '.join(map(str, inputs))}")
+        raise CyclerkitError(f"no cycler exports found in {', '.join(map(str, inputs))}"
+                             + ("" if args.recursive else " (sub-folders are searched with -r)"))
+    if is_file_name:  # after the search, so that an empty folder is called empty
+        what = "several inputs" if len(inputs) > 1 else f"the folder {inputs[0]} ({len(pairs)} export(s))"
+        raise UsageError(f"{out}: {what} need{'' if len(inputs) > 1 else 's'} an output folder, not a file name; "
+                         "give -o FOLDER")
     return pairs
 
 
