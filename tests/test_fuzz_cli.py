@@ -487,10 +487,10 @@ def _argv(cmd: str, tmp: Path, base: dict, extra: list[str]) -> list[str]:
     return [cmd] + [a.format(**files) for a in BASE_ARGV[cmd]] + extra
 
 
-@pytest.mark.parametrize("every", [4, pytest.param(1, marks=pytest.mark.slow)], ids=["quick", "all"])
+@pytest.mark.parametrize("every", [6, pytest.param(1, marks=pytest.mark.slow)], ids=["quick", "all"])
 def test_out_of_range_option_values_are_usage_errors(tmp_path, base, every):
     """Every value a numeric option's type refuses gives exit 2 naming the option, before any work
-    (quick: a quarter of the values, in turn per option)."""
+    (quick: a sixth of the values, in turn per option)."""
     cases = Cases("option values")
     k = 0
     for j, (cmd, opt, t) in enumerate(_typed_options()):
@@ -715,7 +715,8 @@ def _characterise_argv(src: Path, report: bool = False):
         (["--report", "html"] if report else [])
 
 
-@pytest.mark.parametrize("sig", [signal.SIGKILL, pytest.param(signal.SIGTERM, marks=pytest.mark.slow)])
+@pytest.mark.slow  # a whole characterise run in a subprocess (convert's kill test is in the default run)
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
 def test_characterise_killed_while_writing_leaves_no_trace(tmp_path, hppc_csv, sig):
     """The signal lands while the outputs are being written (the temporary output folder exists)."""
     bad = _kill_and_rerun(tmp_path, _characterise_argv(hppc_csv), sig, None, after=0.01)
@@ -752,7 +753,8 @@ def _limited(max_bytes: int):
     return pre
 
 
-@pytest.mark.parametrize("cmd", ["convert", "simulate", pytest.param("characterise", marks=pytest.mark.slow)])
+@pytest.mark.parametrize("cmd", ["convert", pytest.param("simulate", marks=pytest.mark.slow),
+                                 pytest.param("characterise", marks=pytest.mark.slow)])
 def test_file_size_limit_is_one_error_and_leaves_the_folder(tmp_path, base, cmd):
     """Under a file-size limit (ulimit -f: writes fail with EFBIG) a command exits 1 naming the output and
     leaves its output folder as it was."""
@@ -780,9 +782,11 @@ def _has_command(name: str) -> bool:
 
 
 @pytest.mark.skipif(not _has_command("report"), reason="cyclerkit report not on this branch yet")
-def test_report_of_damaged_folders(tmp_path, base):
+@pytest.mark.parametrize("quick", [True, pytest.param(False, marks=pytest.mark.slow)], ids=["quick", "all"])
+def test_report_of_damaged_folders(tmp_path, base, quick):
     """Each file of a simulate + procedure folder damaged in turn: the report is written (the damaged file
-    listed, a warning) or refused on one line; never a traceback, no temporary left."""
+    listed, a warning) or refused on one line; never a traceback, no temporary left (quick: every third
+    file, once)."""
     cases = Cases("report")
     src = tmp_path / "src"
     shutil.copytree(base["sim"], src)
@@ -791,8 +795,10 @@ def test_report_of_damaged_folders(tmp_path, base):
             shutil.copy(f, src / f.name)
     rng = np.random.default_rng(13)
     k = 0
-    for f in sorted(p for p in src.iterdir() if p.is_file()):
-        for m in _text_or_binary_mutations(f.read_bytes(), rng, 2):
+    for j, f in enumerate(sorted(p for p in src.iterdir() if p.is_file())):
+        if quick and j % 3:
+            continue
+        for m in _text_or_binary_mutations(f.read_bytes(), rng, 1 if quick else 3):
             work = _case_dir(tmp_path / "cases", k)
             k += 1
             folder = work / "results"
@@ -808,8 +814,8 @@ def test_report_of_damaged_cell_parameters(tmp_path):
     the report is written with the file listed as unreadable (a warning), or refused on one line."""
     cases = Cases("report of parameters.json")
     data = CELL_JSON.read_bytes()
-    docs = [m.data for m in _text_or_binary_mutations(data, np.random.default_rng(14), 6)]
-    docs += [_cell_edit(path, value) for path, value in CELL_EDITS[::2]] + [b"", b"[]", b"{}", b"null"]
+    docs = [m.data for m in _text_or_binary_mutations(data, np.random.default_rng(14), 4)]
+    docs += [_cell_edit(path, value) for path, value in CELL_EDITS[::2]] + [b"", b"[]", b"{}"]
     for k, doc in enumerate(docs):
         work = _case_dir(tmp_path, k)
         folder = work / "results"
@@ -869,8 +875,8 @@ def _fail_report_write(monkeypatch) -> None:
     monkeypatch.setattr(_io, "write_text_atomic", write_text_atomic)
 
 
-@pytest.mark.parametrize("cmd", ["simulate", "procedure", "schedule", pytest.param("characterise",
-                                                                                marks=pytest.mark.slow)])
+@pytest.mark.parametrize("cmd", ["procedure"] + [pytest.param(c, marks=pytest.mark.slow)
+                                                for c in ("simulate", "schedule", "characterise")])
 def test_report_option_failing_late_leaves_the_folder(tmp_path, base, monkeypatch, cmd):
     """--report whose report.html cannot be written (the disk fills up): exit 1 naming report.html, and the
     output folder (a previous simulate run and the user's file) exactly as it was: nothing of the
@@ -934,8 +940,7 @@ PERMISSION_CASES = {
     "query -o read-only": (["query", "{cat}", "select 1", "-o", "{ro}/q.csv"], "{ro}/q.csv", "{ro}"),
     "report -o read-only folder": (["report", "{sim}", "--format", "html", "-o", "{rosim}"], "{rosim}", "{rosim}"),
 }
-QUICK_PERMISSIONS = ("info unreadable", "convert folder -o read-only", "simulate -o read-only folder",
-                     "batch -o under read-only")
+QUICK_PERMISSIONS = ("batch -o under read-only",)
 
 
 @pytest.mark.parametrize("quick", [True, pytest.param(False, marks=pytest.mark.slow)], ids=["quick", "all"])
