@@ -177,9 +177,11 @@ class Mutation:
     prefix: bool = False
 
 
-def body_lines(data: bytes, n_rows: int) -> list[tuple[int, int]] | None:
+def body_lines(data: bytes, n_rows: int, voltage_V=None) -> list[tuple[int, int]] | None:
     """(start, end) byte spans of the data lines of a text export whose last *n_rows*
-    non-empty lines are its rows; None where that does not hold."""
+    non-empty lines are its rows; None where that does not hold (checked, given the parsed
+    *voltage_V*, on 25 rows: each line holds its row's voltage; a nested layout such as Neware's
+    cycle / step / record lines fails that, and its mutations are then not mapped to rows)."""
     spans, pos = [], 0
     for line in data.split(b"\n"):
         end = pos + len(line)
@@ -188,7 +190,24 @@ def body_lines(data: bytes, n_rows: int) -> list[tuple[int, int]] | None:
         pos = end + 1
     if len(spans) <= n_rows or n_rows < 3:
         return None
-    return spans[len(spans) - n_rows:]
+    spans = spans[len(spans) - n_rows:]
+    if voltage_V is not None:
+        for k in np.linspace(0, n_rows - 1, 25).astype(int):
+            v = float(voltage_V[k])
+            if not np.isfinite(v):
+                continue
+            nums = []
+            line = data[spans[k][0]:spans[k][1]].strip()
+            delim = b"\t" if b"\t" in line else b";" if line.count(b";") > line.count(b",") else b","
+            for tok in line.split(delim) + re.split(rb"[,;\t ]+", line):  # decimal commas, or stray tabs
+                try:
+                    nums.append(float(tok.strip(b'" ').replace(b",", b".")))
+                except ValueError:
+                    pass
+            if not any(abs(x - v) <= 1e-9 * max(1.0, abs(v)) or abs(x / 1000 - v) <= 1e-9 * max(1.0, abs(v))
+                       for x in nums):
+                return None
+    return spans
 
 
 def _row_at(spans, offset: int) -> int | None:

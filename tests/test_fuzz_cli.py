@@ -83,7 +83,7 @@ def fuzz_export(tmp_path: Path, rel: str, n: int, seed: int, cases: Cases, *, bi
         df0 = original(src)[0]
     except cyclerkit.CyclerkitError:  # not readable as it is (a workbook needing --map): errors only
         df0 = None
-    spans = None if binary or df0 is None else body_lines(data, len(df0))
+    spans = None if binary or df0 is None else body_lines(data, len(df0), df0["voltage_volt"].to_numpy(float))
     rng = np.random.default_rng(seed)
     muts = binary_mutations(data, rng, n) if binary else text_mutations(data, spans, rng, n, offset)
     for k, m in enumerate(muts):

@@ -54,6 +54,13 @@ def _fmt_duration(s: float) -> str:
     return (f"{d}d " if d else "") + f"{h:02d}:{m:02d}:{sec:02d}"
 
 
+def _range(v) -> list:
+    """[min, max] of the finite values (None, None for none: an empty or all-NaN column)."""
+    import numpy as np
+    v = v[np.isfinite(v)]
+    return [float(v.min()), float(v.max())] if v.size else [None, None]
+
+
 def summarise(df: "pd.DataFrame", meta) -> dict:
     import numpy as np
     t = df["test_time_second"].to_numpy()
@@ -67,8 +74,8 @@ def summarise(df: "pd.DataFrame", meta) -> dict:
         "duration_s": float(np.nanmax(t) - np.nanmin(t)) if len(t) else 0.0,
         "sampling_s": {"median": float(np.median(dt)) if dt.size else None,
                        "min": float(dt.min()) if dt.size else None, "max": float(dt.max()) if dt.size else None},
-        "voltage_range_V": [float(np.nanmin(df.voltage_volt)), float(np.nanmax(df.voltage_volt))],
-        "current_range_A": [float(np.nanmin(df.current_ampere)), float(np.nanmax(df.current_ampere))],
+        "voltage_range_V": _range(df["voltage_volt"].to_numpy(float)),
+        "current_range_A": _range(df["current_ampere"].to_numpy(float)),
         "columns": list(df.columns), "current_sign": meta.source_current_sign,
         "source_units": meta.units, "conversions": meta.conversions, "warnings": meta.warnings,
     }
@@ -140,8 +147,9 @@ def run(args: argparse.Namespace) -> int:
     print(f"rows:        {info['rows']}   duration: {_fmt_duration(info['duration_s'])} ({info['duration_s']:.1f} s)")
     if smp["median"] is not None:
         print(f"sampling:    median {smp['median']:.3g} s (min {smp['min']:.3g} s, max {smp['max']:.3g} s)")
-    print(f"voltage:     {info['voltage_range_V'][0]:.4f} .. {info['voltage_range_V'][1]:.4f} V   "
-          f"current: {info['current_range_A'][0]:.4g} .. {info['current_range_A'][1]:.4g} A (+ = charge)")
+    v, i = info["voltage_range_V"], info["current_range_A"]
+    span = lambda r, f: "none" if r[0] is None else f"{r[0]:{f}} .. {r[1]:{f}}"  # noqa: E731
+    print(f"voltage:     {span(v, '.4f')} V   current: {span(i, '.4g')} A (+ = charge)")
     print(f"sign:        {meta.source_current_sign}")
     evidence = _sign_evidence(meta.extra.get("current_sign"))
     if evidence:

@@ -71,11 +71,14 @@ def read_optional(path: Path, kind: str, *, tz: str = "UTC", sign: str | None = 
     _require(kind, path)
     reader = {"arbin_res": _read_res, "biologic_mpr": _read_mpr, "neware_ndax": _read_ndax}[kind]
     try:
-        return reader(path, tz, sign)
+        df, meta = reader(path, tz, sign)
     except ParseError:
         raise
     except Exception as exc:  # third-party readers raise many types on damaged files
         raise ParseError(str(path), f"{kind}: the {_NEEDS[kind][0]} reader failed: {exc}") from exc
+    if not len(df):  # a truncated database reads as empty tables
+        raise ParseError(str(path), f"{kind}: no data rows (the file is truncated or damaged)")
+    return df, meta
 
 
 def _columns(frame: dict[str, np.ndarray], layout: Layout) -> dict[str, SourceColumn]:
