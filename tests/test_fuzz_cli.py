@@ -1005,3 +1005,52 @@ def test_empty_input_folder(tmp_path):
         cases.failures.append(f"[batch] exit {o.rc}, expected 0 with a warning naming {empty}: {o.err.strip()}")
     cases.check()
     assert sorted(q.name for q in tmp_path.iterdir()) == ["cat", "empty"]
+
+
+# ------------------------------------------------------------------ a full disk (ENOSPC)
+_FULL_DISK_DRIVER = r"""
+import hashlib, json, os, subprocess, sys
+disk, size, argv = sys.argv[1], sys.argv[2], sys.argv[3:]
+subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", disk], check=True)
+out = os.path.join(disk, "out")
+os.mkdir(out)
+with open(os.path.join(out, "keep.txt"), "w") as fh:
+    fh.write("the user's own file")
+r = subprocess.run([sys.executable, "-m", "cyclerkit", *argv], capture_output=True, text=True)
+files = {os.path.relpath(os.path.join(d, f), disk): hashlib.sha1(open(os.path.join(d, f), "rb").read()).hexdigest()
+         for d, _, fs in os.walk(disk) for f in fs}
+hidden = [os.path.relpath(os.path.join(d, n), disk) for d, ds, fs in os.walk(disk) for n in ds + fs if n.startswith(".")]
+print(json.dumps({"rc": r.returncode, "err": r.stderr, "files": files, "hidden": hidden}))
+"""
+
+
+def _can_mount_privately() -> bool:
+    if shutil.which("unshare") is None or os.geteuid() != 0:
+        return False
+    r = subprocess.run(["unshare", "-m", "sh", "-c", "mount -t tmpfs -o size=64k tmpfs /mnt"], capture_output=True)
+    return r.returncode == 0
+
+
+@pytest.mark.skipif(not _can_mount_privately(), reason="needs root and mount namespaces (unshare -m) for a tiny tmpfs")
+@pytest.mark.parametrize("cmd", ["convert", pytest.param("simulate", marks=pytest.mark.slow),
+                                 pytest.param("batch", marks=pytest.mark.slow)])
+def test_full_disk_is_one_error_and_leaves_the_folder(tmp_path, cmd):
+    """A real full disk: the output folder is on a 256 KiB tmpfs (in a private mount namespace, gone with the
+    process). Exit 1 with one line naming the output and 'No space left'; the folder as it was; nothing
+    hidden left on the disk."""
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    nissan = REPO / "sample_data" / "nissan_leaf"
+    argv = {"convert": [nissan / "NissanLeaf-cell-Low-Current-HPPC-25C-2.csv", "-o", disk / "out" / "big.bdf.csv"],
+            "simulate": ["--cycle", "udds", "-o", disk / "out", "--no-plots"],
+            "batch": [nissan, "-o", disk / "out", "-j", "1"]}[cmd]
+    r = subprocess.run(["unshare", "-m", sys.executable, "-c", _FULL_DISK_DRIVER, str(disk), "256k", cmd,
+                        *map(str, argv), "-q"], capture_output=True, text=True, timeout=600,
+                       env=dict(os.environ, PYTHONPATH=str(REPO)))
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(r.stdout)
+    lines = [ln for ln in doc["err"].splitlines() if ln.strip()]
+    assert doc["rc"] == 1 and len(lines) == 1 and lines[0].startswith("cyclerkit: error: "), doc["err"]
+    assert str(disk / "out") in lines[0] and "No space left" in lines[0], lines[0]
+    assert sorted(doc["files"]) == ["out/keep.txt"] or cmd == "batch", doc["files"]
+    assert not doc["hidden"] or doc["hidden"] == ["out/.lock"], doc["hidden"]

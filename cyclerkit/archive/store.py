@@ -270,18 +270,24 @@ def build_duckdb(folder: Path) -> Path:
     target = folder / "catalogue.duckdb"
     with atomic_path(target) as tmp:
         tmp.unlink()  # DuckDB creates its own file
-        con = duckdb.connect(str(tmp))
         try:
-            for name in TABLES:
-                src = folder / f"{name}.parquet"
-                if src.exists():
-                    con.execute(f"CREATE TABLE {name} AS SELECT * FROM read_parquet(?)", [str(src)])
-            if (folder / "files.parquet").exists():
-                con.execute("CREATE VIEW records AS SELECT path, output, cell_id, format, n_cycles FROM files "
-                            "WHERE status = 'ok'")
-            con.execute("CHECKPOINT")
-        finally:
-            con.close()
+            con = duckdb.connect(str(tmp))
+            try:
+                for name in TABLES:
+                    src = folder / f"{name}.parquet"
+                    if src.exists():
+                        con.execute(f"CREATE TABLE {name} AS SELECT * FROM read_parquet(?)", [str(src)])
+                if (folder / "files.parquet").exists():
+                    con.execute("CREATE VIEW records AS SELECT path, output, cell_id, format, n_cycles FROM files "
+                                "WHERE status = 'ok'")
+                con.execute("CHECKPOINT")
+            finally:
+                con.close()
+        except duckdb.Error as exc:  # a full disk or a quota: DuckDB's own error types, not OSError
+            Path(str(tmp) + ".wal").unlink(missing_ok=True)
+            why = str(exc).replace(str(tmp), str(target)).split("\n")[0]
+            raise OutputError(f"{target}: cannot write the catalogue database: {why} (free some disk space or "
+                              "choose another -o)") from None
     wal = Path(str(target) + ".wal")
     if wal.exists():
         wal.unlink()
