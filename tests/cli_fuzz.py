@@ -25,6 +25,7 @@ import io
 import json
 import os
 import re
+import sys
 import time
 import warnings
 from dataclasses import dataclass, field
@@ -44,6 +45,8 @@ class Outcome:
     err: str
     exc: BaseException | None = None
     py_warnings: list[str] = field(default_factory=list)
+    #: exceptions Python printed as "Exception ignored in ... Traceback" (sys.unraisablehook)
+    unraisable: list[str] = field(default_factory=list)
 
 
 def run_cli(argv: Sequence[str]) -> Outcome:
@@ -51,6 +54,9 @@ def run_cli(argv: Sequence[str]) -> Outcome:
     from cyclerkit.cli import main
     out, err = io.StringIO(), io.StringIO()
     exc, rc = None, None
+    unraisable: list[str] = []
+    hook = sys.unraisablehook
+    sys.unraisablehook = lambda u: unraisable.append(f"{type(u.exc_value).__name__}: {u.exc_value} in {u.object!r}")
     with warnings.catch_warnings(record=True) as caught, contextlib.redirect_stdout(out), \
             contextlib.redirect_stderr(err):
         warnings.simplefilter("always")
@@ -60,9 +66,11 @@ def run_cli(argv: Sequence[str]) -> Outcome:
             rc = e.code if isinstance(e.code, int) else 2
         except Exception as e:  # noqa: BLE001 - what the user would see as a traceback
             exc = e
+        finally:
+            sys.unraisablehook = hook
     shown = [f"{w.category.__name__}: {w.message}" for w in caught
              if not issubclass(w.category, (DeprecationWarning, PendingDeprecationWarning, ImportWarning))]
-    return Outcome(list(map(str, argv)), rc, out.getvalue(), err.getvalue(), exc, shown)
+    return Outcome(list(map(str, argv)), rc, out.getvalue(), err.getvalue(), exc, shown, unraisable)
 
 
 def snapshot(path: Path) -> dict[str, tuple[int, str]] | None:
@@ -89,6 +97,8 @@ def problems(o: Outcome, *, names: Sequence[str], work: Path, hidden_before: set
         bad.append(f"traceback: {type(o.exc).__name__}: {str(o.exc)[:300]}")
     if "Traceback" in o.err:
         bad.append("'Traceback' on stderr")
+    if o.unraisable:
+        bad.append(f"'Exception ignored ... Traceback' on stderr: {o.unraisable[0][:200]}")
     if o.rc not in (0, 1, 2) and o.exc is None:
         bad.append(f"exit status {o.rc}")
     doc = None

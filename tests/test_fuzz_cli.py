@@ -906,7 +906,8 @@ def test_report_option_failing_late_leaves_the_folder(tmp_path, base, monkeypatc
         assert run_cli(["report", out, "--format", "html", "-o", later, "-q"]).rc == 0
         assert (later / "report.html").read_bytes() == (out / "report.html").read_bytes()
     from cyclerkit._io import read_manifest
-    assert {q.name for q in out.iterdir()} >= set(read_manifest(out)) | {"my_notes.txt"}
+    assert {str(q.relative_to(out)) for q in out.rglob("*") if q.is_file()} >= set(read_manifest(out)) | \
+        {"my_notes.txt"}
     assert not [q.name for q in tmp_path.rglob(".*")]
 
 
@@ -1054,3 +1055,27 @@ def test_full_disk_is_one_error_and_leaves_the_folder(tmp_path, cmd):
     assert str(disk / "out") in lines[0] and "No space left" in lines[0], lines[0]
     assert sorted(doc["files"]) == ["out/keep.txt"] or cmd == "batch", doc["files"]
     assert not doc["hidden"] or doc["hidden"] == ["out/.lock"], doc["hidden"]
+
+
+def test_byte_not_utf8_in_a_row_of_the_wrong_length(tmp_path):
+    """pyarrow decodes a rejected row as UTF-8 for the invalid-row handler; a byte that is not UTF-8 there
+    was printed as 'Exception ignored ... Traceback' and the file refused at line 2. Now the row is
+    dropped with its line and the byte warned about; every other row equals the original."""
+    src = REPO / "sample_data" / "nissan_leaf" / "NissanLeaf-cell-Low-Current-HPPC-25C-2.csv"
+    lines = src.read_bytes().split(b"\n")
+    k = len(lines) // 2
+    fields = lines[k].split(b",")
+    fields[1] += b"\xfc"
+    del fields[2]
+    lines[k] = b",".join(fields)
+    f = tmp_path / src.name
+    f.write_bytes(b"\n".join(lines))
+    cases = Cases("not UTF-8 in a short row")
+    df0 = original(src)[0]
+    row = k - (len(lines) - len(df0)) + (0 if lines[-1].strip() else 1)  # data rows end the file
+    m = Mutation("short row with a byte not UTF-8", f.read_bytes(), touched={row})
+    out = tmp_path / "o.bdf.parquet"
+    o = cases.run(["convert", f, "-o", out], names=[f.name], work=tmp_path, out=out, what=m.kind,
+                  on_success=lambda o: compare_rows(df0, cyclerkit.read(out)[0], m))
+    cases.check()
+    assert o.rc == 0 and f"line {k + 1}" in o.err, o.err

@@ -12,10 +12,13 @@ multithreaded CSV reader, and survive what real files do to it.
 """
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import re
+import sys
 from collections import Counter
+from typing import Iterator
 
 import numpy as np
 import pyarrow as pa
@@ -114,6 +117,26 @@ def repair_utf8(data: bytes, first_line: int, line_numbers, layout: Layout, asci
                    f"{where}) replaced by U+FFFD; a number in such a cell cannot be read"]
 
 
+@contextlib.contextmanager
+def _rejected_rows_not_utf8(seen: list[BaseException]) -> Iterator[None]:
+    """Collect into *seen* the UnicodeDecodeError pyarrow raises when it decodes a rejected row (one with
+    the wrong field count) to hand it to the invalid-row handler: it cannot propagate, so pyarrow prints
+    it as "Exception ignored ... Traceback" and fails with a column-count error.  The caller then reads
+    the body as not UTF-8 (repaired, with the warning naming the line)."""
+    previous = sys.unraisablehook
+
+    def hook(u) -> None:
+        if isinstance(u.exc_value, UnicodeDecodeError):
+            seen.append(u.exc_value)
+        else:
+            previous(u)
+    sys.unraisablehook = hook
+    try:
+        yield
+    finally:
+        sys.unraisablehook = previous
+
+
 def _is_utf8_error(exc: Exception) -> bool:
     msg = str(exc)
     return "UTF8" in msg or "UTF-8" in msg or "utf8" in msg
@@ -148,21 +171,29 @@ def _read(body: Body, sample, names, mapping, delimiter, first_line, encoding, l
     slow_line_of = None
     if not sample.strip():
         raise ParseError(body.path, f"no data rows after the header on line {first_line - 1}")
+    undecodable: list[BaseException] = []
     try:
-        table = pacsv.read_csv(body.stream(), read_options=read_opts, parse_options=parse_opts,
-                               convert_options=convert(types))
+        with _rejected_rows_not_utf8(undecodable):
+            table = pacsv.read_csv(body.stream(), read_options=read_opts, parse_options=parse_opts,
+                                   convert_options=convert(types))
+        if undecodable:
+            raise _NotUtf8()
     except pa.ArrowInvalid as exc:
-        if _is_utf8_error(exc):
+        if _is_utf8_error(exc) or undecodable:
             raise _NotUtf8() from None
         if "Empty CSV" in str(exc):
             raise ParseError(body.path, f"no data rows after the header on line {first_line - 1}") from None
         # slow path: everything as text, then find the offending cells
         invalid.clear()
         try:
-            table, dropped, slow_line_of = _read_as_text(body, names, include, types, read_opts, parse_opts, convert,
-                                                         first_line, line_numbers, headers, decimal, invalid)
+            with _rejected_rows_not_utf8(undecodable):
+                table, dropped, slow_line_of = _read_as_text(body, names, include, types, read_opts, parse_opts,
+                                                             convert, first_line, line_numbers, headers, decimal,
+                                                             invalid)
+            if undecodable:
+                raise _NotUtf8()
         except pa.ArrowInvalid as exc2:
-            if _is_utf8_error(exc2):
+            if _is_utf8_error(exc2) or undecodable:
                 raise _NotUtf8() from None
             raise ParseError(body.path, f"the data rows cannot be parsed ({exc2})", line=first_line) from None
     if invalid:
