@@ -26,7 +26,8 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import cyclerkit
-from cli_fuzz import Cases, Mutation, binary_mutations, body_lines, compare_rows, run_cli, text_mutations
+from cli_fuzz import (Cases, Mutation, binary_mutations, body_lines, compare_rows, run_cli, snapshot,
+                      text_mutations)
 from conftest import SHARED
 
 REPO = Path(__file__).resolve().parents[1]
@@ -82,7 +83,7 @@ def fuzz_export(tmp_path: Path, rel: str, n: int, seed: int, cases: Cases, *, bi
         df0 = original(src)[0]
     except cyclerkit.CyclerkitError:  # not readable as it is (a workbook needing --map): errors only
         df0 = None
-    spans = None if binary or df0 is None else body_lines(data, len(df0))
+    spans = None if binary or df0 is None else body_lines(data, len(df0), df0["voltage_volt"].to_numpy(float))
     rng = np.random.default_rng(seed)
     muts = binary_mutations(data, rng, n) if binary else text_mutations(data, spans, rng, n, offset)
     for k, m in enumerate(muts):
@@ -266,11 +267,13 @@ def base(tmp_path_factory, hppc_csv):
                   "--max-current-A", "150", "-q"]):
         o = run_cli(argv)
         assert o.rc == 0, (argv, o.err, o.exc)
+    o = run_cli(["batch", REPO / "sample_data" / "exports", "-o", root / "cat", "-j", "1", "-q"])
+    assert o.rc in (0, 1) and (root / "cat" / "catalogue.duckdb").exists(), (o.err, o.exc)
     (root / "test.toml").write_text("[test]\nname = \"drive\"\nrepeat = 2\n\n[soc]\nstart = 0.8\n")
     (root / "limits.toml").write_text("[cell]\ncapacity_Ah = 50.0\nvoltage_min_V = 2.5\nvoltage_max_V = 3.65\n"
                                       "max_charge_current_A = 150.0\nmax_discharge_current_A = 150.0\n")
     (root / "map.toml").write_text("time = \"Test Time (s)\"\nvoltage = \"Voltage (V)\"\ncurrent = \"Current (A)\"\n")
-    return {"sim": sim, "proc": proc, "exp": exp, "root": root, "hppc": hppc_csv}
+    return {"sim": sim, "proc": proc, "exp": exp, "root": root, "hppc": hppc_csv, "cat": root / "cat"}
 
 
 def _text_or_binary_mutations(data: bytes, rng, n: int) -> list[Mutation]:
@@ -472,22 +475,22 @@ BASE_ARGV = {
     "schedule": ["--cycle", "udds", "--cell", "{cell}", "--max-current-A", "150", "--to", "maccor", "-o",
                  "{tmp}/o"],
     "batch": ["{exports}", "-o", "{tmp}/cat", "-j", "1"],
-    "query": ["{tmp}/cat", "select 1"],
-    "report": ["{sim}"],
+    "query": ["{cat}", "select path from files", "-o", "{tmp}/q.csv"],
+    "report": ["{sim}", "-o", "{tmp}/o", "--format", "html"],
 }
 
 
 def _argv(cmd: str, tmp: Path, base: dict, extra: list[str]) -> list[str]:
     files = {"arbin": REPO / "sample_data" / "exports" / "sample_data_arbin.csv", "tmp": tmp, "hppc": base["hppc"],
              "profile": base["sim"] / "profile.parquet", "procedure": base["proc"] / "procedure.json",
-             "cell": CELL_JSON, "exports": REPO / "sample_data" / "exports", "sim": base["sim"]}
+             "cell": CELL_JSON, "exports": REPO / "sample_data" / "exports", "sim": base["sim"], "cat": base["cat"]}
     return [cmd] + [a.format(**files) for a in BASE_ARGV[cmd]] + extra
 
 
-@pytest.mark.parametrize("every", [4, pytest.param(1, marks=pytest.mark.slow)], ids=["quick", "all"])
+@pytest.mark.parametrize("every", [6, pytest.param(1, marks=pytest.mark.slow)], ids=["quick", "all"])
 def test_out_of_range_option_values_are_usage_errors(tmp_path, base, every):
     """Every value a numeric option's type refuses gives exit 2 naming the option, before any work
-    (quick: a quarter of the values, in turn per option)."""
+    (quick: a sixth of the values, in turn per option)."""
     cases = Cases("option values")
     k = 0
     for j, (cmd, opt, t) in enumerate(_typed_options()):
@@ -496,7 +499,9 @@ def test_out_of_range_option_values_are_usage_errors(tmp_path, base, every):
                 continue
             work = _case_dir(tmp_path, k)
             k += 1
-            o = cases.run(_argv(cmd, work, base, [opt, v]), names=[opt], work=work, what=f"{cmd} {opt} {v!r}")
+            # an optional value (--report [html,pdf]) leaves '-inf' to argparse as an unknown option: named
+            o = cases.run(_argv(cmd, work, base, [opt, v]), names=[opt] + ([v] if v else []), work=work,
+                          what=f"{cmd} {opt} {v!r}")
             if o.rc != 2 or list(work.iterdir()):
                 cases.failures.append(f"[{cmd} {opt} {v!r}] exit {o.rc} (expected 2) or wrote {list(work.iterdir())}")
     assert k > 100 // every
@@ -535,8 +540,6 @@ def test_bad_string_options(tmp_path, base, quick):
                 k += 1
                 value = v.format(tmp=work)
                 argv = _argv(cmd, work, base, [opt, value])
-                if cmd == "query":
-                    continue
                 names = [opt, value.strip() or "''"] + ([Path(value).name] if "/" in value else [])
                 o = cases.run(argv, names=names, work=work, what=f"{cmd} {opt} {v!r}")
                 if opt == "--name" and o.rc == 0:
@@ -550,7 +553,8 @@ def test_output_paths_that_cannot_be_written(tmp_path, base):
     """-o naming an existing file (for a folder), a folder (for a file), a path under a file."""
     cases = Cases("output paths")
     k = 0
-    for cmd in ("convert", "characterise", "simulate", "procedure", "export", "schedule", "batch"):
+    for cmd in ("convert", "characterise", "simulate", "procedure", "export", "schedule", "batch", "query",
+                "report"):
         for kind in ("file", "folder", "under_file"):
             work = _case_dir(tmp_path, k)
             k += 1
@@ -561,16 +565,42 @@ def test_output_paths_that_cannot_be_written(tmp_path, base):
             else:
                 blocker.write_text("a file in the way")
             target = blocker / "x" if kind == "under_file" else blocker
-            if cmd == "convert" and kind == "folder":
-                target = blocker / "keep.txt.bdf.parquet"
+            if cmd in ("convert", "query") and kind == "folder":  # these write a file: a folder in its way
+                target = blocker / ("keep.txt.bdf.parquet" if cmd == "convert" else "q.csv")
                 target.mkdir()
             argv = _argv(cmd, work, base, [])
             i = argv.index("-o") + 1
             argv[i] = str(target)
             o = cases.run(argv, names=[str(blocker)], work=work, out=blocker, what=f"{cmd} -o {kind}")
-            if kind != "folder" and o.rc == 0:
+            if (kind != "folder" or cmd in ("convert", "query")) and o.rc == 0:
                 cases.failures.append(f"[{cmd} -o {kind}] exit 0 writing to {target}")
     cases.check()
+
+
+def test_failing_schedule_and_export_leave_the_folder_as_it_was(tmp_path, base):
+    """schedule simulates, synthesises and then refuses the export (a drive current beyond the rating):
+    none of the intermediate files appears; export likewise after its read-back; a later good run
+    owns exactly its files (manifest)."""
+    cases = Cases("schedule / export failing late")
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "my_notes.txt").write_text("the user's own file")
+    o = cases.run(["schedule", "--cycle", "udds", "--cell", CELL_JSON, "--max-current-A", "1", "--to", "maccor",
+                   "-o", out], names=["rating", "A"], work=tmp_path, out=out, what="schedule beyond the rating")
+    assert o.rc == 1
+    o = cases.run(["export", base["proc"] / "procedure.json", "--to", "maccor", "--cell", CELL_JSON,
+                   "--max-current-A", "1", "-o", out], names=["rating", "A"], work=tmp_path, out=out,
+                  what="export beyond the rating")
+    assert o.rc == 1
+    cases.check()
+    assert sorted(q.name for q in out.iterdir()) == ["my_notes.txt"]
+    assert run_cli(["schedule", "--cycle", "udds", "--cell", CELL_JSON, "--max-current-A", "150", "--to",
+                    "maccor", "-o", out, "-q"]).rc == 0
+    from cyclerkit._io import read_manifest
+    written = set(read_manifest(out, "schedule"))
+    assert {"profile.parquet", "procedure.json", "cyclerkit_drive_test.000"} <= written
+    assert {q.name for q in out.iterdir()} == written | {"manifest.json", "my_notes.txt"}
+    assert not any(".tmp" in q.read_text(errors="replace") for q in out.glob("*.json"))
 
 
 # ------------------------------------------------------------------ batch and query
@@ -671,21 +701,22 @@ def _kill_and_rerun(tmp_path: Path, argv_for, sig: int, delay_s: float | None, *
                                                         "or short of its manifest"]
     if out.exists():  # the kill came after the folder was moved into place: it must be whole
         bad += [f"after the kill: {b}" for b in complete()]
-    r = subprocess.run([sys.executable, "-m", "cyclerkit", *map(str, argv_for(out))], capture_output=True,
-                       text=True, env=dict(os.environ, PYTHONPATH=str(REPO)), timeout=600)
-    if r.returncode != 0:
-        bad.append(f"rerun exit {r.returncode}: {r.stderr[-300:]}")
+    r = run_cli(argv_for(out))  # in this process: the modules are imported already
+    if r.rc != 0 or r.exc is not None:
+        bad.append(f"rerun exit {r.rc}: {r.exc!r} {r.err[-300:]}")
     left = [q.name for q in tmp_path.rglob(".*")]
     if left:
         bad.append(f"after the rerun, temporaries left: {left}")
     return bad + complete()
 
 
-def _characterise_argv(src: Path):
-    return lambda out: ["characterise", src, "--temperature", "25", "--no-plots", "-o", out, "-q"]
+def _characterise_argv(src: Path, report: bool = False):
+    return lambda out: ["characterise", src, "--temperature", "25", "--no-plots", "-o", out, "-q"] + \
+        (["--report", "html"] if report else [])
 
 
-@pytest.mark.parametrize("sig", [signal.SIGKILL, pytest.param(signal.SIGTERM, marks=pytest.mark.slow)])
+@pytest.mark.slow  # a whole characterise run in a subprocess (convert's kill test is in the default run)
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
 def test_characterise_killed_while_writing_leaves_no_trace(tmp_path, hppc_csv, sig):
     """The signal lands while the outputs are being written (the temporary output folder exists)."""
     bad = _kill_and_rerun(tmp_path, _characterise_argv(hppc_csv), sig, None, after=0.01)
@@ -694,7 +725,8 @@ def test_characterise_killed_while_writing_leaves_no_trace(tmp_path, hppc_csv, s
 
 @pytest.mark.slow
 def test_characterise_killed_at_random_points(tmp_path, hppc_csv):
-    """Twelve SIGTERM / SIGKILL at seeded random points over a whole run (read, fits, write)."""
+    """Twelve SIGTERM / SIGKILL at seeded random points over a whole run (read, fits, write; half of them
+    with --report html, so during the report too)."""
     t0 = time.perf_counter()
     r = subprocess.run([sys.executable, "-m", "cyclerkit", *map(str, _characterise_argv(hppc_csv)(tmp_path / "ref"))],
                        capture_output=True, env=dict(os.environ, PYTHONPATH=str(REPO)), timeout=600)
@@ -708,7 +740,7 @@ def test_characterise_killed_at_random_points(tmp_path, hppc_csv):
         sig = (signal.SIGTERM, signal.SIGKILL)[k % 2]
         f = float(rng.uniform(0.1, 0.98))
         bad += [f"kill {k} ({sig.name} at {f:.2f} of {whole_s:.1f} s): {b}"
-                for b in _kill_and_rerun(work, _characterise_argv(hppc_csv), sig, f * whole_s)
+                for b in _kill_and_rerun(work, _characterise_argv(hppc_csv, report=k % 4 >= 2), sig, f * whole_s)
                 if not b.startswith("the run ended")]
     assert not bad, "\n".join(bad)
 
@@ -721,7 +753,8 @@ def _limited(max_bytes: int):
     return pre
 
 
-@pytest.mark.parametrize("cmd", ["convert", "simulate", pytest.param("characterise", marks=pytest.mark.slow)])
+@pytest.mark.parametrize("cmd", ["convert", pytest.param("simulate", marks=pytest.mark.slow),
+                                 pytest.param("characterise", marks=pytest.mark.slow)])
 def test_file_size_limit_is_one_error_and_leaves_the_folder(tmp_path, base, cmd):
     """Under a file-size limit (ulimit -f: writes fail with EFBIG) a command exits 1 naming the output and
     leaves its output folder as it was."""
@@ -749,9 +782,11 @@ def _has_command(name: str) -> bool:
 
 
 @pytest.mark.skipif(not _has_command("report"), reason="cyclerkit report not on this branch yet")
-def test_report_of_damaged_folders(tmp_path, base):
+@pytest.mark.parametrize("quick", [True, pytest.param(False, marks=pytest.mark.slow)], ids=["quick", "all"])
+def test_report_of_damaged_folders(tmp_path, base, quick):
     """Each file of a simulate + procedure folder damaged in turn: the report is written (the damaged file
-    listed, a warning) or refused on one line; never a traceback, no temporary left."""
+    listed, a warning) or refused on one line; never a traceback, no temporary left (quick: every third
+    file, once)."""
     cases = Cases("report")
     src = tmp_path / "src"
     shutil.copytree(base["sim"], src)
@@ -760,8 +795,10 @@ def test_report_of_damaged_folders(tmp_path, base):
             shutil.copy(f, src / f.name)
     rng = np.random.default_rng(13)
     k = 0
-    for f in sorted(p for p in src.iterdir() if p.is_file()):
-        for m in _text_or_binary_mutations(f.read_bytes(), rng, 2):
+    for j, f in enumerate(sorted(p for p in src.iterdir() if p.is_file())):
+        if quick and j % 3:
+            continue
+        for m in _text_or_binary_mutations(f.read_bytes(), rng, 1 if quick else 3):
             work = _case_dir(tmp_path / "cases", k)
             k += 1
             folder = work / "results"
@@ -770,3 +807,275 @@ def test_report_of_damaged_folders(tmp_path, base):
             cases.run(["report", folder, "--format", "html", "-o", work / "rep"], names=[f.name, str(folder)],
                       work=work, what=f"{f.name} {m.kind}")
     cases.check()
+
+
+def test_report_of_damaged_cell_parameters(tmp_path):
+    """A characterise-style folder whose parameters.json is damaged (bytes, or a valid JSON of wrong values):
+    the report is written with the file listed as unreadable (a warning), or refused on one line."""
+    cases = Cases("report of parameters.json")
+    data = CELL_JSON.read_bytes()
+    docs = [m.data for m in _text_or_binary_mutations(data, np.random.default_rng(14), 4)]
+    docs += [_cell_edit(path, value) for path, value in CELL_EDITS[::2]] + [b"", b"[]", b"{}"]
+    for k, doc in enumerate(docs):
+        work = _case_dir(tmp_path, k)
+        folder = work / "results"
+        folder.mkdir()
+        (folder / "parameters.json").write_bytes(doc)
+        o = cases.run(["report", folder, "--format", "html", "-o", work / "rep"],
+                      names=["parameters.json", str(folder)], work=work, what=f"parameters.json {k}")
+        if o.rc == 0 and "parameters.json" not in o.err and doc != data:
+            try:
+                same = json.loads(doc) == json.loads(data)
+            except ValueError:
+                same = False
+            if not same:
+                cases.failures.append(f"[parameters.json {k}] a damaged file reported without a warning")
+    cases.check()
+
+
+def test_report_folder_arguments(tmp_path, base):
+    """DIR missing, a file, empty, holding only the user's files, a damaged manifest; -o inside DIR."""
+    cases = Cases("report arguments")
+    work = tmp_path
+    empty = work / "empty"
+    empty.mkdir()
+    junk = work / "junk"
+    junk.mkdir()
+    (junk / "notes.txt").write_text("mine")
+    afile = work / "afile.json"
+    afile.write_text("{}")
+    for d in (work / "missing", afile, empty, junk):
+        o = cases.run(["report", d], names=[str(d)], work=work, out=d, what=f"report {d.name}")
+        if o.rc == 0:
+            cases.failures.append(f"[report {d.name}] exit 0 for a folder without results")
+    sim = work / "sim"
+    shutil.copytree(base["sim"], sim)
+    (sim / "manifest.json").write_bytes(b"\x00{not json")
+    o = cases.run(["report", sim, "--format", "html"], names=[str(sim)], work=work, what="damaged manifest")
+    if o.rc != 0 or not (sim / "report.html").exists():
+        cases.failures.append(f"[damaged manifest] exit {o.rc}: {o.err[-300:]}")
+    o = cases.run(["report", sim, "--format", "html", "-o", sim / "sub"], names=[str(sim)], work=work,
+                  what="-o inside DIR")
+    cases.check()
+
+
+def _fail_report_write(monkeypatch) -> None:
+    """Make the write of report.html fail half-way as on a full disk (ENOSPC), everything else as usual."""
+    import errno
+
+    from cyclerkit import _io
+    real = _io.write_text_atomic
+
+    def write_text_atomic(target, text, encoding="utf-8"):
+        if Path(target).name != "report.html":
+            return real(target, text, encoding)
+        with _io.atomic_path(target) as tmp:
+            tmp.write_text(text[: len(text) // 2], encoding=encoding)
+            raise OSError(errno.ENOSPC, "No space left on device", str(tmp))
+    monkeypatch.setattr(_io, "write_text_atomic", write_text_atomic)
+
+
+@pytest.mark.parametrize("cmd", ["procedure"] + [pytest.param(c, marks=pytest.mark.slow)
+                                                for c in ("simulate", "schedule", "characterise")])
+def test_report_option_failing_late_leaves_the_folder(tmp_path, base, monkeypatch, cmd):
+    """--report whose report.html cannot be written (the disk fills up): exit 1 naming report.html, and the
+    output folder (a previous simulate run and the user's file) exactly as it was: nothing of the
+    command's other outputs either."""
+    cases = Cases(f"{cmd} --report failing")
+    out = tmp_path / "out"
+    shutil.copytree(base["sim"], out)
+    (out / "my_notes.txt").write_text("the user's own file")
+    argv = {"simulate": ["simulate", "--cycle", "udds", "--no-plots"],
+            "procedure": ["procedure", "--profile", out / "profile.parquet", "--no-plots"],
+            "schedule": ["schedule", "--cycle", "udds", "--cell", CELL_JSON, "--max-current-A", "150", "--to",
+                         "maccor"],
+            "characterise": ["characterise", base["hppc"], "--temperature", "25", "--no-plots"]}[cmd]
+    _fail_report_write(monkeypatch)
+    o = cases.run(argv + ["-o", out, "--report", "html", "-q"], names=["report.html"], work=tmp_path, out=out,
+                  what=f"{cmd} --report on a full disk")
+    cases.check()
+    assert o.rc == 1 and "No space left" in o.err, o.err
+    monkeypatch.undo()
+    # and the same command with a working disk: the report covers what the folder holds
+    assert run_cli(argv + ["-o", out, "--report", "html", "-q"]).rc == 0
+    html = (out / "report.html").read_text()
+    assert "Phase statistics" in html or cmd == "characterise"
+    if cmd == "procedure":  # the simulation beside the procedure is in the report, as 'cyclerkit report' shows
+        assert 'id="fig-procedure"' in html and 'id="fig-histogram"' in html
+        later = tmp_path / "later"
+        assert run_cli(["report", out, "--format", "html", "-o", later, "-q"]).rc == 0
+        assert (later / "report.html").read_bytes() == (out / "report.html").read_bytes()
+    from cyclerkit._io import read_manifest
+    assert {str(q.relative_to(out)) for q in out.rglob("*") if q.is_file()} >= set(read_manifest(out)) | \
+        {"my_notes.txt"}
+    assert not [q.name for q in tmp_path.rglob(".*")]
+
+
+# ------------------------------------------------------------------ permissions
+def _without_root_powers():
+    """preexec_fn: drop the capabilities by which root reads and writes anything (CAP_DAC_OVERRIDE,
+    CAP_DAC_READ_SEARCH), so the file modes apply as to any user; nothing to do for another user."""
+    if os.geteuid() != 0:
+        return None
+    import ctypes
+    libc = ctypes.CDLL(None, use_errno=True)
+
+    def pre():
+        for cap in (1, 2):  # PR_CAPBSET_DROP: gone from the bounding set, so from the exec'd process
+            if libc.prctl(24, cap, 0, 0, 0) != 0:
+                raise OSError(ctypes.get_errno(), "prctl(PR_CAPBSET_DROP)")
+    return pre
+
+
+PERMISSION_CASES = {
+    "info unreadable": (["info", "{unreadable}"], "{unreadable}", None),
+    "convert -o read-only": (["convert", "{arbin}", "-o", "{ro}/a.bdf.parquet"], "{ro}", "{ro}"),
+    "convert folder -o read-only": (["convert", "{inputs}", "-o", "{ro}/conv"], "{ro}/conv", "{ro}"),
+    "simulate -o read-only folder": (["simulate", "--cycle", "udds", "--no-plots", "-o", "{rosim}"], "{rosim}",
+                                     "{rosim}"),
+    "simulate --cell unreadable": (["simulate", "--cycle", "udds", "--cell", "{cell}", "-o", "{tmp}/s"], "{cell}",
+                                   None),
+    "procedure -o under read-only": (["procedure", "--profile", "{profile}", "-o", "{ro}/p", "--no-plots"], "{ro}/p",
+                                     "{ro}"),
+    "batch -o under read-only": (["batch", "{inputs}", "-o", "{ro}/cat", "-j", "1"], "{ro}/cat", "{ro}"),
+    "query -o read-only": (["query", "{cat}", "select 1", "-o", "{ro}/q.csv"], "{ro}/q.csv", "{ro}"),
+    "report -o read-only folder": (["report", "{sim}", "--format", "html", "-o", "{rosim}"], "{rosim}", "{rosim}"),
+}
+QUICK_PERMISSIONS = ("batch -o under read-only",)
+
+
+@pytest.mark.parametrize("quick", [True, pytest.param(False, marks=pytest.mark.slow)], ids=["quick", "all"])
+def test_permissions(tmp_path, base, quick):
+    """Unreadable inputs and read-only output folders (file modes, root's override dropped): exit 1 with one
+    line naming the path and saying why; the folder as it was; nothing hidden left."""
+    ro, rosim, inputs = tmp_path / "ro", tmp_path / "rosim", tmp_path / "in"
+    ro.mkdir()
+    shutil.copytree(base["sim"], rosim)
+    inputs.mkdir()
+    arbin = REPO / "sample_data" / "exports" / "sample_data_arbin.csv"
+    shutil.copy(arbin, inputs / "a.csv")
+    unreadable = tmp_path / "b.csv"
+    shutil.copy(arbin, unreadable)
+    cell = tmp_path / "cell.json"
+    shutil.copy(CELL_JSON, cell)
+    for p in (unreadable, cell):
+        p.chmod(0)
+    for p in (ro, rosim):
+        p.chmod(0o555)
+    files = {"unreadable": unreadable, "ro": ro, "rosim": rosim, "inputs": inputs, "cell": cell, "arbin": arbin,
+             "profile": base["sim"] / "profile.parquet", "cat": base["cat"], "sim": base["sim"], "tmp": tmp_path}
+    bad = []
+    try:
+        for name, (argv, named, out) in PERMISSION_CASES.items():
+            if quick and name not in QUICK_PERMISSIONS:
+                continue
+            argv = [a.format(**files) for a in map(str, argv)]
+            before = snapshot(Path(out.format(**files))) if out else None
+            p = _popen(argv + ["-q"], preexec_fn=_without_root_powers())
+            _, err = p.communicate(timeout=600)
+            err = err.decode()
+            lines = [ln for ln in err.splitlines() if ln.strip()]
+            if p.returncode != 1 or len(lines) != 1 or not lines[0].startswith("cyclerkit: error: "):
+                bad.append(f"[{name}] exit {p.returncode}, expected 1 with one error line: {err[-400:]!r}")
+            elif named.format(**files) not in lines[0] or "ermission" not in lines[0]:
+                bad.append(f"[{name}] the error does not name {named.format(**files)} and the cause: {lines[0]}")
+            if out and snapshot(Path(out.format(**files))) != before:
+                bad.append(f"[{name}] {out.format(**files)} changed")
+    finally:
+        for p in (ro, rosim):
+            p.chmod(0o755)
+    left = [str(q) for q in tmp_path.rglob(".*")]
+    assert not bad and not left, "\n".join(bad + [f"left: {left}"])
+
+
+def test_empty_input_folder(tmp_path):
+    """An empty folder (or one of the user's notes only) given as input: one line saying so, whatever -o is;
+    batch makes an empty catalogue and says that it found nothing."""
+    cases = Cases("empty input folder")
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    (empty / "notes.md").write_text("# my notes, not an export\n")
+    for argv in (["convert", empty, "-o", tmp_path / "one.bdf.parquet"], ["convert", empty, "-o", tmp_path / "c"],
+                 ["characterise", empty, "-o", tmp_path / "ch"], ["info", empty]):
+        o = cases.run(argv, names=[str(empty)], work=tmp_path, what=" ".join(map(str, argv[:1] + argv[2:])))
+        if o.rc == 0 or ("several inputs" in o.err):
+            cases.failures.append(f"[{argv[0]}] exit {o.rc}: {o.err.strip()}")
+    o = cases.run(["batch", empty, "-o", tmp_path / "cat", "-j", "1"], names=[str(empty)], work=tmp_path,
+                  what="batch")
+    if o.rc != 0 or "no cycler exports found" not in o.err or str(empty) not in o.err:
+        cases.failures.append(f"[batch] exit {o.rc}, expected 0 with a warning naming {empty}: {o.err.strip()}")
+    cases.check()
+    assert sorted(q.name for q in tmp_path.iterdir()) == ["cat", "empty"]
+
+
+# ------------------------------------------------------------------ a full disk (ENOSPC)
+_FULL_DISK_DRIVER = r"""
+import hashlib, json, os, subprocess, sys
+disk, size, argv = sys.argv[1], sys.argv[2], sys.argv[3:]
+subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", disk], check=True)
+out = os.path.join(disk, "out")
+os.mkdir(out)
+with open(os.path.join(out, "keep.txt"), "w") as fh:
+    fh.write("the user's own file")
+r = subprocess.run([sys.executable, "-m", "cyclerkit", *argv], capture_output=True, text=True)
+files = {os.path.relpath(os.path.join(d, f), disk): hashlib.sha1(open(os.path.join(d, f), "rb").read()).hexdigest()
+         for d, _, fs in os.walk(disk) for f in fs}
+hidden = [os.path.relpath(os.path.join(d, n), disk) for d, ds, fs in os.walk(disk) for n in ds + fs if n.startswith(".")]
+print(json.dumps({"rc": r.returncode, "err": r.stderr, "files": files, "hidden": hidden}))
+"""
+
+
+def _can_mount_privately() -> bool:
+    if shutil.which("unshare") is None or os.geteuid() != 0:
+        return False
+    r = subprocess.run(["unshare", "-m", "sh", "-c", "mount -t tmpfs -o size=64k tmpfs /mnt"], capture_output=True)
+    return r.returncode == 0
+
+
+@pytest.mark.skipif(not _can_mount_privately(), reason="needs root and mount namespaces (unshare -m) for a tiny tmpfs")
+@pytest.mark.parametrize("cmd", ["convert", pytest.param("simulate", marks=pytest.mark.slow),
+                                 pytest.param("batch", marks=pytest.mark.slow)])
+def test_full_disk_is_one_error_and_leaves_the_folder(tmp_path, cmd):
+    """A real full disk: the output folder is on a 256 KiB tmpfs (in a private mount namespace, gone with the
+    process). Exit 1 with one line naming the output and 'No space left'; the folder as it was; nothing
+    hidden left on the disk."""
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    nissan = REPO / "sample_data" / "nissan_leaf"
+    argv = {"convert": [nissan / "NissanLeaf-cell-Low-Current-HPPC-25C-2.csv", "-o", disk / "out" / "big.bdf.csv"],
+            "simulate": ["--cycle", "udds", "-o", disk / "out", "--no-plots"],
+            "batch": [nissan, "-o", disk / "out", "-j", "1"]}[cmd]
+    r = subprocess.run(["unshare", "-m", sys.executable, "-c", _FULL_DISK_DRIVER, str(disk), "256k", cmd,
+                        *map(str, argv), "-q"], capture_output=True, text=True, timeout=600,
+                       env=dict(os.environ, PYTHONPATH=str(REPO)))
+    assert r.returncode == 0, r.stderr
+    doc = json.loads(r.stdout)
+    lines = [ln for ln in doc["err"].splitlines() if ln.strip()]
+    assert doc["rc"] == 1 and len(lines) == 1 and lines[0].startswith("cyclerkit: error: "), doc["err"]
+    assert str(disk / "out") in lines[0] and "No space left" in lines[0], lines[0]
+    assert sorted(doc["files"]) == ["out/keep.txt"] or cmd == "batch", doc["files"]
+    assert not doc["hidden"] or doc["hidden"] == ["out/.lock"], doc["hidden"]
+
+
+def test_byte_not_utf8_in_a_row_of_the_wrong_length(tmp_path):
+    """pyarrow decodes a rejected row as UTF-8 for the invalid-row handler; a byte that is not UTF-8 there
+    was printed as 'Exception ignored ... Traceback' and the file refused at line 2. Now the row is
+    dropped with its line and the byte warned about; every other row equals the original."""
+    src = REPO / "sample_data" / "nissan_leaf" / "NissanLeaf-cell-Low-Current-HPPC-25C-2.csv"
+    lines = src.read_bytes().split(b"\n")
+    k = len(lines) // 2
+    fields = lines[k].split(b",")
+    fields[1] += b"\xfc"
+    del fields[2]
+    lines[k] = b",".join(fields)
+    f = tmp_path / src.name
+    f.write_bytes(b"\n".join(lines))
+    cases = Cases("not UTF-8 in a short row")
+    df0 = original(src)[0]
+    row = k - (len(lines) - len(df0)) + (0 if lines[-1].strip() else 1)  # data rows end the file
+    m = Mutation("short row with a byte not UTF-8", f.read_bytes(), touched={row})
+    out = tmp_path / "o.bdf.parquet"
+    o = cases.run(["convert", f, "-o", out], names=[f.name], work=tmp_path, out=out, what=m.kind,
+                  on_success=lambda o: compare_rows(df0, cyclerkit.read(out)[0], m))
+    cases.check()
+    assert o.rc == 0 and f"line {k + 1}" in o.err, o.err

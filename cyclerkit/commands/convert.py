@@ -11,8 +11,10 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..errors import CyclerkitError, UsageError
+from ..errors import CyclerkitError, OutputError, UsageError
 from ._common import add_read_options, emit, read_kwargs, warn_all
+
+_NO_CLOBBER = "--no-clobber refuses to overwrite it"
 
 HELP = "convert cycler exports to BDF Parquet (with metadata) or BDF CSV; folders convert every export in them"
 
@@ -76,15 +78,13 @@ def _outputs(args) -> list[tuple[Path, Path]]:
             raise UsageError(f"{out}: an output file must end in .bdf.parquet, .parquet or .bdf.csv "
                              "(or name a folder without an extension)")
         return [(inputs[0], out / output_name(inputs[0], ext))]
-    if is_file_name:
-        raise UsageError(f"{out}: several inputs need an output folder, not a file name")
-    if out.exists() and not out.is_dir():
+    if out.exists() and not out.is_dir() and not is_file_name:
         raise UsageError(f"{out}: exists and is a file; several inputs need an output folder")
     pairs: list[tuple[Path, Path]] = []
     for p in inputs:
         if p.is_dir():
             files = _candidates(p, args.recursive, skip=out)
-            if not files:
+            if not files and len(inputs) > 1:  # one empty folder is the error below
                 _log().warning(f"warning: {p}: no cycler exports in this folder"
                              + ("" if args.recursive else " (sub-folders are converted with -r)"))
             pairs += [(f, out / f.relative_to(p).parent / output_name(f, ext)) for f in files]
@@ -96,15 +96,19 @@ def _outputs(args) -> list[tuple[Path, Path]]:
             pairs[i] = (src, dst.with_name(src.name + ext))
         seen[pairs[i][1]] = src
     if not pairs:
-        raise CyclerkitError(f"no cycler exports found in {', '.join(map(str, inputs))}")
+        raise CyclerkitError(f"no cycler exports found in {', '.join(map(str, inputs))}"
+                             + ("" if args.recursive else " (sub-folders are searched with -r)"))
+    if is_file_name:  # after the search, so that an empty folder is called empty
+        what = "several inputs" if len(inputs) > 1 else f"the folder {inputs[0]} ({len(pairs)} export(s))"
+        raise UsageError(f"{out}: {what} need{'' if len(inputs) > 1 else 's'} an output folder, not a file name; "
+                         "give -o FOLDER")
     return pairs
 
 
 def _write(df, meta, src, dst: Path, args) -> dict:
     """Write one record (a DataFrame or an Arrow table) and say what was done."""
-    from ..errors import OutputError
     if args.no_clobber and dst.exists():
-        raise OutputError(f"{dst}: exists; --no-clobber refuses to overwrite it")
+        raise OutputError(f"{dst}: exists; {_NO_CLOBBER}")
     if dst.name.endswith(".parquet"):
         from ..parsers.parquet import write_parquet
         write_parquet(df, meta, dst, compression=args.compression)  # a DataFrame or an Arrow table
@@ -164,8 +168,8 @@ def run(args: argparse.Namespace) -> int:
         try:
             recs = convert_one(src, dst, args)
         except CyclerkitError as exc:
-            if len(pairs) == 1:
-                raise
+            if len(pairs) == 1 or (isinstance(exc, OutputError) and not str(exc).endswith(_NO_CLOBBER)):
+                raise  # an output that cannot be written (permissions, full disk) fails the next file too
             failed.append({"input": str(src), "error": str(exc)})
             _log().error(f"error: {exc}")
             continue
