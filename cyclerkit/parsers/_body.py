@@ -22,6 +22,7 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 
 from ..errors import ParseError
+from ._fast import read_fast
 from ._layout import Layout
 from ._source import Body
 
@@ -148,9 +149,13 @@ def _read(body: Body, sample, names, mapping, delimiter, first_line, encoding, l
     slow_line_of = None
     if not sample.strip():
         raise ParseError(body.path, f"no data rows after the header on line {first_line - 1}")
+    # a large undamaged body: polars' faster reader where it provably gives pyarrow's columns
+    table = read_fast(body, sample, names, include, types, delimiter, NULLS) \
+        if quote is False and decimal == "." and line_numbers is None and encoding.startswith("utf") else None
     try:
-        table = pacsv.read_csv(body.stream(), read_options=read_opts, parse_options=parse_opts,
-                               convert_options=convert(types))
+        if table is None:
+            table = pacsv.read_csv(body.stream(), read_options=read_opts, parse_options=parse_opts,
+                                   convert_options=convert(types))
     except pa.ArrowInvalid as exc:
         if _is_utf8_error(exc):
             raise _NotUtf8() from None

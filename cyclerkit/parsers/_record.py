@@ -17,8 +17,10 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from ..errors import ParseError
-from ..schema import RecordMetadata, frame_from_arrays, step_count_from, table_from_arrays
+from ..schema import COLUMNS, RecordMetadata, frame_from_arrays, step_count_from, table_from_arrays
 from . import _units
+from ._arrow import dictionary, from_numpy
+from ._durations import hms_seconds
 from ._layout import Column, Layout
 from ._sanity import check_values
 from ._sign import apply_sign, encode_text, step_type_from_states
@@ -78,76 +80,6 @@ def as_text(values) -> pa.Array:
         arr = pc.cast(arr, pa.string())
     arr = pc.utf8_trim(arr, characters=" \t\r\"'")
     return pc.if_else(pc.equal(arr, ""), pa.scalar(None, pa.string()), arr)
-
-
-def _string_buffers(arr: pa.Array):
-    """``(starts, lengths, data bytes)`` of a string array as numpy views."""
-    width = 8 if pa.types.is_large_string(arr.type) else 4
-    bufs = arr.buffers()
-    off = np.frombuffer(bufs[1], dtype=np.int64 if width == 8 else np.int32, count=len(arr) + 1,
-                        offset=arr.offset * width).astype(np.int64)
-    data = np.frombuffer(bufs[2], dtype=np.uint8) if bufs[2] is not None else np.zeros(0, np.uint8)
-    return off[:-1], np.diff(off), data
-
-
-def hms_seconds(values) -> np.ndarray | None:
-    """Seconds of ``H..H:MM:SS`` / ``H..H:MM:SS.fff`` strings (Neware's
-    durations, hours past 24), read digit by digit with numpy; NaN where a
-    cell has another shape.  None for non-string input.  The same numbers as
-    :func:`parse_duration` gives, at a fraction of the cost of a regex per row."""
-    arr = values.combine_chunks() if isinstance(values, pa.ChunkedArray) else values
-    if not isinstance(arr, pa.Array) or not (pa.types.is_string(arr.type) or pa.types.is_large_string(arr.type)):
-        return None
-    out = np.empty(len(arr))
-    block = 1 << 18  # rows at a time: the temporaries of a block stay small on a large export
-    for a in range(0, len(arr), block):
-        out[a:a + block] = _hms_block(arr.slice(a, block))
-    return out
-
-
-def _hms_block(arr: pa.Array) -> np.ndarray:
-    starts, lengths, data = _string_buffers(arr)
-    out = np.full(len(arr), np.nan)
-    valid = np.ones(len(arr), dtype=bool) if arr.null_count == 0 else \
-        np.asarray(pc.is_valid(arr).to_numpy(zero_copy_only=False))
-    for length in np.unique(lengths[valid]):
-        rows = np.flatnonzero((lengths == length) & valid)
-        if length < 7 or not rows.size:
-            continue
-        first = starts[rows]
-        grid = np.empty((len(rows), int(length)), dtype=np.uint8)
-        for k in range(int(length)):  # one character column at a time: no (rows x length) index array
-            grid[:, k] = data[first + k]
-        digit = (grid >= 48) & (grid <= 57)
-        for hd in range(1, int(length) - 5):  # hours digits, then ':MM:SS', then an optional fraction
-            tail = int(length) - hd - 6  # 0, or '.f...' (at least 2 characters)
-            if tail == 1:
-                continue
-            ok = (grid[:, hd] == 58) & (grid[:, hd + 3] == 58) & digit[:, :hd].all(1) & digit[:, hd + 1:hd + 3].all(1) \
-                & digit[:, hd + 4:hd + 6].all(1)
-            if tail:
-                ok &= (grid[:, hd + 6] == 46) & digit[:, hd + 7:].all(1)
-            ok &= np.isnan(out[rows])
-            if not ok.any():
-                continue
-            sub = grid[ok]
-
-            def g(k: int) -> np.ndarray:  # one digit column at a time: no int64 copy of the grid
-                return sub[:, k].astype(np.int64) - 48
-            hours = np.zeros(len(sub), dtype=np.int64)
-            for k in range(hd):
-                hours = hours * 10 + g(k)
-            whole = hours * 3600 + (g(hd + 1) * 10 + g(hd + 2)) * 60 + g(hd + 4) * 10 + g(hd + 5)
-            sec = whole.astype("float64")
-            if tail:
-                # the seconds with their fraction parsed as the regex path parses them (exactly the same
-                # double): h*3600 + m*60 is an exact integer, then the float seconds are added
-                picked = pc.take(arr, pa.array(rows[ok]))
-                frac = pc.cast(pc.utf8_slice_codeunits(picked, hd + 4, int(length)), pa.float64())
-                sec = (whole - (g(hd + 4) * 10 + g(hd + 5))).astype("float64") + \
-                    np.asarray(frac.to_numpy(zero_copy_only=False), dtype="float64")
-            out[rows[ok]] = sec
-    return out
 
 
 def parse_duration(values) -> np.ndarray:
@@ -227,8 +159,7 @@ def to_unix(naive, tz: str) -> np.ndarray:
 def categorical(values) -> pa.DictionaryArray:
     """Dictionary-encoded trimmed text values (a pandas ``category`` once in a frame)."""
     codes, labels = encode_text(values)
-    return pa.DictionaryArray.from_arrays(pa.array(codes.astype(np.int32), mask=codes < 0),
-                                          pa.array(labels, type=pa.string()))
+    return dictionary(codes, labels)
 
 
 def _strptime_ns(value: str, formats: tuple[str, ...]) -> tuple[int, str] | None:
@@ -272,7 +203,7 @@ def _two_stamps_unix(v0: str, v1: str, formats: tuple[str, ...], tz: str) -> tup
 def build_record(cols: dict[str, SourceColumn], layout: Layout, meta: RecordMetadata, *,
                  tz: str = "UTC", first_line: int = 1, line_numbers: np.ndarray | None = None,
                  date_hint: _dt.date | None = None, line_of: Callable[[int], int] | None = None,
-                 sign: str | None = None, as_table: bool = False):
+                 sign: str | None = None, as_table: bool = False, consume: bool = False):
     """Convert mapped source columns to the canonical DataFrame (a pyarrow
     Table with *as_table*, for writers that need no pandas).
 
@@ -294,6 +225,10 @@ def build_record(cols: dict[str, SourceColumn], layout: Layout, meta: RecordMeta
     sign
         ``"charge-positive"`` / ``"discharge-positive"``: the user's statement
         of how the source signs its current (overrides every rule).
+    consume
+        Release each number and duration column of *cols* once it is
+        converted (``values`` set to None): a large export is then not held
+        twice.
     """
     path = meta.source_path
     line_of = line_of or _line_mapper(first_line, line_numbers)
@@ -344,11 +279,15 @@ def build_record(cols: dict[str, SourceColumn], layout: Layout, meta: RecordMeta
             meta.units[target] = unit
         out[target] = v
         meta.column_map[target] = sc.header
+        if consume:
+            sc.values = None  # the source array is released as soon as it is converted
 
     # durations ------------------------------------------------------------------
     for target, sc in cols.items():
         if sc.spec.kind == "duration":
             out[target] = parse_duration(sc.values)
+            if consume:
+                sc.values = None
             meta.column_map[target] = sc.header
             meta.units[target] = "duration string"
             meta.conversions.append(f"'{sc.header}' duration strings -> s")
@@ -410,6 +349,7 @@ def build_record(cols: dict[str, SourceColumn], layout: Layout, meta: RecordMeta
             meta.column_map[target] = sc.header
 
     arrays = {k: v for k, v in out.items() if not k.startswith("_")}
+    out.clear()  # a counter's float array is freed once its integer copy is made
     for c in ("step_id", "cycle_count", "record_index", "step_count"):
         if c in arrays:
             v = np.asarray(arrays[c], dtype="float64")
@@ -434,7 +374,22 @@ def build_record(cols: dict[str, SourceColumn], layout: Layout, meta: RecordMeta
         if key is not None:
             arrays["step_count"] = step_count_from(np.asarray(key))
     check_values(arrays, meta, line_of, unlabelled)
-    return table_from_arrays(arrays) if as_table else frame_from_arrays(arrays)
+    return table_from_arrays(_as_arrow(arrays)) if as_table else frame_from_arrays(arrays)
+
+
+def _as_arrow(arrays: dict) -> dict:
+    """Numeric numpy columns as Arrow arrays (no copy) in their canonical
+    dtype: what :func:`~cyclerkit.schema.table_from_arrays` would make of
+    them, without ``pa.array``, which imports pandas."""
+    out = {}
+    for name, v in arrays.items():
+        if isinstance(v, np.ndarray) and v.dtype.kind in "fiub":
+            want = COLUMNS.get(name)
+            if want in ("float64", "int64") and v.dtype != want:
+                v = v.astype(want)
+            v = from_numpy(v)
+        out[name] = v
+    return out
 
 
 def _fill_gaps(v: np.ndarray) -> np.ndarray:

@@ -104,18 +104,23 @@ def _time_order(arrays: dict, meta: RecordMetadata, line_of) -> None:
     hdr = meta.column_map.get("test_time_second", "test time")
     t_all = np.asarray(arrays["test_time_second"], dtype="float64")
     nan_t = ~np.isfinite(t_all)
-    rows = np.arange(len(t_all))
+    rows = None  # row of each kept time: all of them unless some are NaN (no index array, no copy then)
+    t = t_all
     if nan_t.any():
         k = _first(nan_t)
         meta.warn(f"column '{hdr}': {int(nan_t.sum())} missing/NaN test times (first at line {line_of(k)}); kept "
                   "as NaN, time-order checks skip them")
-        rows = rows[~nan_t]
-    t = t_all[rows]
+        rows = np.flatnonzero(~nan_t)
+        t = t_all[rows]
+    del nan_t
+
+    def row(k: int) -> int:
+        return int(k) if rows is None else int(rows[k])
     if len(t) < 2:
         return
     span = float(t.max() - t.min())
     if span > MAX_TEST_S:
-        k = int(rows[int(np.argmax(t))])
+        k = row(int(np.argmax(t)))
         meta.warn(f"column '{hdr}': the test spans {span / (365.25 * 86400):.1f} years (largest time at line "
                   f"{line_of(k)}: {float(t_all[k]):g} s): implausible - a wrong time unit?")
     dt = np.diff(t)
@@ -123,14 +128,14 @@ def _time_order(arrays: dict, meta: RecordMetadata, line_of) -> None:
     same = np.flatnonzero(dt == 0)
     gaps = np.flatnonzero(dt > MAX_GAP_S)
     if back.size:
-        k = int(rows[back[0] + 1])
+        k = row(back[0] + 1)
         meta.warn(f"test time goes backwards {back.size} times (first at line {line_of(k)}: "
                   f"{t[back[0]]:g} s -> {t[back[0] + 1]:g} s); rows kept in file order")
     if same.size:
-        meta.warn(f"test time repeats on {same.size} rows (first at line {line_of(int(rows[same[0] + 1]))}); "
+        meta.warn(f"test time repeats on {same.size} rows (first at line {line_of(row(same[0] + 1))}); "
                   "rows kept in file order")
     if gaps.size:
-        k = int(rows[gaps[0] + 1])
+        k = row(gaps[0] + 1)
         meta.warn(f"{gaps.size} sampling gap(s) longer than a day (first at line {line_of(k)}: "
                   f"{float(dt[gaps[0]]) / 86400:.1f} days without data)")
 

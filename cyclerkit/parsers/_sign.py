@@ -28,6 +28,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 
 from ..schema import RecordMetadata
+from ._arrow import dictionary, to_numpy
 from ._layout import Layout, StateSign
 
 #: The user's override values.
@@ -51,7 +52,7 @@ def encode_text(values) -> tuple[np.ndarray, list]:
         enc = values
     else:
         enc = pc.dictionary_encode(values)
-    codes = enc.indices.fill_null(-1).to_numpy(zero_copy_only=False).astype(np.int64)
+    codes = to_numpy(enc.indices, fill=-1).astype(np.int64)
     raw = [("" if u is None else str(u)).strip(" \t\r\"'") for u in enc.dictionary.to_pylist()]
     # distinct raw values may trim to the same label: merge them
     labels = list(dict.fromkeys(u for u in raw if u))
@@ -85,8 +86,7 @@ def step_type_from_states(code: np.ndarray) -> pa.DictionaryArray:
     used = np.unique(idx)
     remap = np.full(4, -1)
     remap[used] = np.arange(len(used))
-    return pa.DictionaryArray.from_arrays(pa.array(remap[idx].astype(np.int32)),
-                                          pa.array(list(cats[used]), type=pa.string()))
+    return dictionary(remap[idx], list(cats[used]))
 
 
 @dataclass

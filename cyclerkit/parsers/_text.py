@@ -13,6 +13,7 @@ import pyarrow as pa
 
 from ..errors import ParseError
 from ..schema import RecordMetadata
+from ._arrow import single, to_numpy
 from ._body import LazyLineMapper, field_count, prefilter, read_body
 from ._head import (HEAD_BYTES, MAX_HEADER_LINE, PREAMBLE_DATE_FORMATS, Head, HeaderMatch, closest_layout,  # noqa: F401
                     find_header, looks_binary, parse_start, preamble_meta, read_head, split_fields, unique_names)
@@ -163,7 +164,7 @@ def read_delimited(path: str | Path, layout: Layout, *, tz: str = "UTC", head: H
         layout.fixup(cols, meta)
     df = build_record(cols, layout, meta, tz=tz, first_line=first_line, line_numbers=line_numbers,
                       date_hint=date_hint, line_of=None if line_numbers is not None else line_of, sign=sign,
-                      as_table=as_table)
+                      as_table=as_table, consume=True)
     df = _start_from_preamble(df, meta, tz)
     if dropped and any("truncated" in d for d in dropped):
         meta.extra["truncated"] = True
@@ -171,17 +172,13 @@ def read_delimited(path: str | Path, layout: Layout, *, tz: str = "UTC", head: H
 
 
 def _numbers(arr) -> "np.ndarray":
-    """A float column as numpy, viewing Arrow's own buffer: the chunks are
-    joined and nulls made NaN inside Arrow's memory pool, which the next
-    column then reuses (a numpy copy would hold a second copy of the table)."""
+    """A float column as numpy, viewing Arrow's own buffer where it has no
+    nulls (the chunks are joined first); nulls become NaN in a copy."""
     import numpy as np
-    import pyarrow.compute as pc
-    if isinstance(arr, pa.ChunkedArray):
-        arr = arr.combine_chunks() if arr.num_chunks != 1 else arr.chunk(0)
+    arr = single(arr)
     if pa.types.is_floating(arr.type):
-        if arr.null_count:
-            arr = pc.fill_null(arr, np.nan)
-        return arr.to_numpy(zero_copy_only=True)
+        # through the buffers: pyarrow's own to_numpy() imports pandas (0.3 s)
+        return to_numpy(arr)
     values = arr.to_numpy(zero_copy_only=False)
     if values.dtype == object:
         import pandas as pd

@@ -42,6 +42,7 @@ import numpy as np
 import pyarrow as pa
 
 from ..schema import RecordMetadata
+from ._arrow import dictionary
 from ._layout import Column, Layout, StateSign, with_unit
 from ._record import SourceColumn
 
@@ -127,7 +128,7 @@ def canonical_step_types(values) -> pa.DictionaryArray:
     canon = [_canonical(u) for u in labels] + ["OTHER"]
     names = list(dict.fromkeys(canon))
     lut = np.array([names.index(c) for c in canon], dtype=np.int32)
-    return pa.DictionaryArray.from_arrays(pa.array(lut[codes]), pa.array(names, type=pa.string()))
+    return dictionary(lut[codes], names)
 
 
 def canonical_step_type(values) -> np.ndarray:

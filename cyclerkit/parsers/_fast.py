@@ -1,0 +1,227 @@
+"""The fast path for a large, undamaged body: polars' CSV reader.
+
+polars reads delimited text 1.3-1.5x faster than pyarrow's reader on two
+cores, but it is lenient where :mod:`._body` must not be: a row with too
+few fields is padded with nulls, a blank line becomes a row of nulls, and a
+lone carriage return (which pyarrow, like the cycler software, takes for a
+line break) is kept inside a field.  So polars is used only where its
+result is provably the one pyarrow's reader gives, and the body is otherwise
+read by the safe path:
+
+* no quotes in the data, a ``.`` decimal point, UTF-8 (ASCII) text, the
+  body is the file's own bytes (not transcoded or filtered);
+* every carriage return in the body ends a line (``\\r\\n``);
+* every row has the header's field count: polars refuses a row with *more*
+  fields than the schema, and a row with fewer has a null in the last
+  column - so a last column without nulls proves it, and otherwise the
+  delimiters are counted (field count x rows);
+* polars raises on anything it cannot parse (a bad number, a byte that is
+  not UTF-8): the safe path then reads the file and reports it.
+
+Numbers are parsed to the same doubles as pyarrow's (both round correctly;
+``tests/test_parsers_fast.py`` compares the two readers value by value).
+"""
+from __future__ import annotations
+
+import os
+import sys
+import threading
+
+import numpy as np
+import pyarrow as pa
+
+from ._arrow import from_numpy
+from ._source import Body
+
+#: Bodies smaller than this are read by pyarrow: polars' import (~0.1 s)
+#: would cost more than its faster parse saves.  Tests set it to 0.
+FAST_MIN_BYTES = 16 << 20
+
+#: Bytes read at a time by the byte-level checks (bounded memory: the
+#: file's pages are never mapped into the process).
+_BLOCK = 1 << 22
+
+
+def _float_like(text: str) -> bool:
+    if text == "":
+        return True
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _blocks(path: str, offset: int, end: int | None = None):
+    """The file's bytes from *offset* to *end* (the end of the file), a block at a time."""
+    with open(path, "rb", buffering=0) as fh:
+        fh.seek(offset)
+        buf = bytearray(_BLOCK)
+        left = None if end is None else end - offset
+        while left is None or left > 0:
+            n = fh.readinto(buf)
+            if not n:
+                return
+            if left is not None:
+                n = min(n, left)
+                left -= n
+            yield buf if n == _BLOCK else buf[:n]
+
+
+class _Scan:
+    """One pass over the body, run beside polars' parse (numpy and file reads
+    release the GIL: on two cores it costs next to nothing): how many
+    delimiters it holds, and whether a carriage return stands alone."""
+
+    def __init__(self, path: str, offset: int, delimiter: int):
+        self.delimiters = 0
+        self.lone_cr = False
+        self.error: BaseException | None = None
+        self._args = (path, offset, delimiter)
+
+    def run(self) -> None:
+        path, offset, delimiter = self._args
+        try:
+            prev_cr = False
+            for block in _blocks(path, offset):
+                arr = np.frombuffer(block, dtype=np.uint8)
+                self.delimiters += int(np.count_nonzero(arr == delimiter))
+                if prev_cr and arr[0] != 10:
+                    self.lone_cr = True
+                prev_cr = False
+                if block.find(b"\r") >= 0:  # memchr: nothing more to do on LF-only files
+                    cr = np.flatnonzero(arr == 13)
+                    inner = cr[cr + 1 < len(arr)]
+                    if inner.size and not (arr[inner + 1] == 10).all():
+                        self.lone_cr = True
+                    prev_cr = bool(cr.size) and int(cr[-1]) == len(arr) - 1
+            if prev_cr:
+                self.lone_cr = True
+        except BaseException as exc:  # noqa: BLE001 - reported to the reader, which then declines
+            self.error = exc
+
+
+def every_line_has(path: str, offset: int, end: int, delimiter: int, expected: int) -> bool:
+    """True when every line of the file between *offset* and *end* holds
+    exactly *expected* delimiters (a blank line holds none)."""
+    carry = 0  # delimiters of the line that runs on into the next block
+    for block in _blocks(path, offset, end):
+        arr = np.frombuffer(block, dtype=np.uint8)
+        nl = np.flatnonzero(arr == 10)
+        dl = np.flatnonzero(arr == delimiter)
+        if nl.size:
+            before = np.searchsorted(dl, nl)
+            per = np.diff(before, prepend=0)
+            per[0] += carry
+            if (per != expected).any():
+                return False
+            carry = len(dl) - int(before[-1])
+        else:
+            carry += len(dl)
+    return carry == expected
+
+
+def _content_end(body: Body) -> tuple[int, int]:
+    """``(end, blank)``: where the body's last non-empty line ends, and how
+    many empty lines follow it (polars makes null rows of them, pyarrow
+    skips them)."""
+    size = body.source.size
+    tail = body.source.tail(4096, start=body.offset)
+    rest = tail[len(tail.rstrip(b"\r\n")):]
+    return size - len(rest), max(rest.count(b"\n") - 1, 0)
+
+
+def _polars():
+    """polars, or None where it is not installed.
+
+    polars' allocator (jemalloc) keeps freed memory for ~10 s before giving
+    it back to the system: joining the chunks of one column after another
+    then holds the whole frame twice.  Unless the user configured it, it is
+    told to give memory back at once (read when polars is first imported;
+    peak memory of a 2M-row Arbin read 537 -> 376 MiB)."""
+    if "polars" not in sys.modules:
+        os.environ.setdefault("_RJEM_MALLOC_CONF", "dirty_decay_ms:0,muzzy_decay_ms:0")
+    try:
+        import polars as pl
+    except ImportError:
+        return None
+    return pl
+
+
+def read_fast(body: Body, sample: bytes, names: list[str], include: list[str], types: dict, delimiter: str,
+              nulls: list[str]) -> pa.Table | None:
+    """The *include* columns of *body* as pyarrow's reader would give them
+    (``float64`` and ``string`` columns named as in *names*), or None where
+    polars cannot be shown to give the same (the caller reads the body
+    with pyarrow)."""
+    src = body.source
+    if (src.in_memory or not body.plain or len(delimiter) != 1 or delimiter in "\r\n\"" or not names
+            or src.size - body.offset < FAST_MIN_BYTES):
+        return None
+    pl = _polars()
+    if pl is None:
+        return None
+    pre = src.read(0, body.offset)
+    if body.offset and not pre.endswith(b"\n"):
+        return None  # a byte-order mark before the first data row of a header-less file
+    nf = len(names)
+    canary = names[-1]
+    schema = {name: pl.Float64 if types.get(name) == pa.float64() else pl.String for name in names}
+    if canary not in types:
+        # the last column shows that no row is short: read it as a number where it holds numbers
+        first = [ln.rstrip(b"\r").split(delimiter.encode()) for ln in sample.split(b"\n")[:50] if ln.strip()]
+        cells = [f[-1].decode("utf-8", "replace") for f in first[:-1] if len(f) == nf]
+        schema[canary] = pl.Float64 if cells and all(_float_like(c) for c in cells) else pl.String
+    wanted = list(dict.fromkeys(include + [canary]))
+    scan = _Scan(src.path, body.offset, ord(delimiter))
+    worker = threading.Thread(target=scan.run, name="cyclerkit-scan", daemon=True)
+    worker.start()
+    try:
+        # no null_values: matching 13 null words on every field costs polars half its read time.  A
+        # number column then fails on a null word (the safe path reads it) except for nan/NaN (NaN
+        # either way) and inf/-inf (pyarrow makes them null = NaN: refused below); in text columns
+        # the null words are made null afterwards
+        df = pl.read_csv(src.path, has_header=False, skip_lines=pre.count(b"\n"), schema=schema,
+                         columns=[names.index(c) for c in wanted], separator=delimiter, quote_char=None,
+                         encoding="utf8", raise_if_empty=False)
+    except Exception:  # noqa: BLE001 - any refusal (a bad number, bad UTF-8): the safe path decides
+        return None
+    finally:
+        worker.join()
+    if scan.error is not None or scan.lone_cr or df.width != len(wanted):
+        return None
+    end, blank = _content_end(body)
+    if blank:
+        if df.height < blank or df[canary].tail(blank).null_count() != blank:
+            return None
+        df = df.head(df.height - blank)
+    if df.height == 0:
+        return None
+    # every row has the header's field count: none is short (its last field would be null) and the
+    # delimiters add up; or, where last fields are empty, line by line
+    if df[canary].null_count() or scan.delimiters != (nf - 1) * df.height:
+        if not every_line_has(src.path, body.offset, end, ord(delimiter), nf - 1):
+            return None
+    words = [w for w in nulls if w]
+    cols = {}
+    for name in include:
+        # polars' columns come in many chunks: each is joined into one array by polars as it is taken
+        # out of the frame (its allocator reuses the chunks freed for the next column; numpy then views
+        # the joined array): the frame is never held twice
+        s = df.get_column(name).rechunk()
+        df = df.drop(name)
+        if schema[name] == pl.Float64:
+            values = s.to_numpy()
+            if np.isinf(values).any():
+                return None  # 'inf' is null (NaN) for pyarrow, 'Inf' infinite: polars cannot tell them apart
+            cols[name] = from_numpy(values)
+        else:
+            is_null_word = s.is_in(words)
+            if is_null_word.any():
+                s = s.set(is_null_word, None)
+            cols[name] = s.to_arrow().cast(pa.string())
+    del df
+    return pa.table(cols)
+
+
+__all__ = ["read_fast", "FAST_MIN_BYTES", "every_line_has"]
