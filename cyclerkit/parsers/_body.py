@@ -150,7 +150,9 @@ def _read(body: Body, sample, names, mapping, delimiter, first_line, encoding, l
     if not sample.strip():
         raise ParseError(body.path, f"no data rows after the header on line {first_line - 1}")
     # a large undamaged body: polars' faster reader where it provably gives pyarrow's columns
-    table = read_fast(body, sample, names, include, types, delimiter, NULLS) \
+    encoded = frozenset(names[i] for t, (i, _, spec) in mapping.items() if t == "_state" and spec.kind == "str")
+    views = frozenset(names[i] for i, _, spec in mapping.values() if spec.kind == "duration")
+    table = read_fast(body, sample, names, include, types, delimiter, NULLS, encoded, views) \
         if quote is False and decimal == "." and line_numbers is None and encoding.startswith("utf") else None
     try:
         if table is None:

@@ -24,7 +24,15 @@ _COLON, _DOT, _ZERO, _NINE = 58, 46, 48, 57
 
 
 def string_buffers(arr: pa.Array):
-    """``(starts, lengths, data bytes)`` of a string array as numpy views."""
+    """``(starts, lengths, data bytes)`` of a string array as numpy views;
+    None for a string-view array with cells longer than its 12 inline bytes."""
+    if arr.type == pa.string_view():
+        # 16-byte views: int32 length, then (up to 12 bytes) the cell itself
+        views = np.frombuffer(arr.buffers()[1], dtype=np.uint8)[arr.offset * 16:(arr.offset + len(arr)) * 16]
+        lengths = views.reshape(-1, 16)[:, :4].copy().view(np.int32).ravel().astype(np.int64)
+        if len(lengths) and lengths.max() > 12:
+            return None
+        return 4 + 16 * np.arange(len(arr), dtype=np.int64), lengths, views
     width = 8 if pa.types.is_large_string(arr.type) else 4
     bufs = arr.buffers()
     off = np.frombuffer(bufs[1], dtype=np.int64 if width == 8 else np.int32, count=len(arr) + 1,
@@ -37,8 +45,11 @@ def hms_seconds(values) -> np.ndarray | None:
     """Seconds of ``H..H:MM:SS`` / ``H..H:MM:SS.fff`` strings; NaN where a
     cell has another shape (or is empty).  None for non-string input."""
     arr = single(values) if isinstance(values, (pa.Array, pa.ChunkedArray)) else values
-    if not isinstance(arr, pa.Array) or not (pa.types.is_string(arr.type) or pa.types.is_large_string(arr.type)):
+    if not isinstance(arr, pa.Array) or not (pa.types.is_string(arr.type) or pa.types.is_large_string(arr.type)
+                                             or arr.type == pa.string_view()):
         return None
+    if arr.type == pa.string_view() and string_buffers(arr) is None:
+        arr = arr.cast(pa.large_string())
     out = np.empty(len(arr))
     block = 1 << 18  # rows at a time: the temporaries of a block stay small on a large export
     for a in range(0, len(arr), block):
@@ -55,9 +66,13 @@ def _hms_block(arr: pa.Array) -> np.ndarray:
     counts = np.bincount(lengths[usable])
     for length in np.flatnonzero(counts):
         rows = np.flatnonzero(usable & (lengths == length))
-        if len(rows) == len(arr) and np.all(np.diff(starts) == length):
-            # fixed-width cells back to back (the usual case): the bytes are the grid
-            grid = data[starts[0]: starts[0] + len(arr) * int(length)].reshape(len(arr), int(length))
+        step = np.diff(starts)
+        if len(rows) == len(arr) and (len(arr) == 1 or (step == step[0]).all()):
+            # fixed-width cells at a fixed stride (back to back, or inline in string views: the usual
+            # case): the bytes are the grid
+            stride = int(step[0]) if len(arr) > 1 else int(length)
+            grid = np.lib.stride_tricks.as_strided(data[starts[0]:], shape=(len(arr), int(length)),
+                                                   strides=(stride, 1), writeable=False)
         else:
             grid = data[starts[rows][:, None] + np.arange(int(length))]
         _hms_rows(grid, rows, out)

@@ -30,7 +30,7 @@ import threading
 import numpy as np
 import pyarrow as pa
 
-from ._arrow import from_numpy
+from ._arrow import from_numpy, string_array
 from ._source import Body
 
 #: Bodies smaller than this are read by pyarrow: polars' import (~0.1 s)
@@ -148,12 +148,35 @@ def _polars():
     return pl
 
 
+def _dictionary(pl, s, null_words: list[str], max_labels: int = 4096) -> pa.DictionaryArray | None:
+    """*s* dictionary-encoded like pyarrow's ``dictionary_encode`` (labels in
+    order of first appearance, null words and empty cells null), or None for
+    a column of many distinct values."""
+    labels = s.unique(maintain_order=True).drop_nulls()
+    if len(labels) > max_labels:
+        return None
+    labels = labels.to_list()
+    nulls = [w for w in labels if w in null_words]
+    if nulls:
+        s = s.set(s.is_in(nulls), None)
+        labels = [w for w in labels if w not in nulls]
+    codes = s.cast(pl.Enum(labels)).to_physical().cast(pl.Int32).rechunk()
+    return dictionary_codes(codes.to_arrow(), labels)
+
+
 def read_fast(body: Body, sample: bytes, names: list[str], include: list[str], types: dict, delimiter: str,
-              nulls: list[str]) -> pa.Table | None:
+              nulls: list[str], encoded: frozenset = frozenset(), views: frozenset = frozenset()
+              ) -> pa.Table | None:
     """The *include* columns of *body* as pyarrow's reader would give them
     (``float64`` and ``string`` columns named as in *names*), or None where
     polars cannot be shown to give the same (the caller reads the body
-    with pyarrow)."""
+    with pyarrow).
+
+    Text columns named in *encoded* (state columns: a handful of distinct
+    words) come dictionary-encoded, as ``pyarrow.compute.dictionary_encode``
+    would encode them: labels in the order of their first row.  Text
+    columns named in *views* (durations, read by
+    :func:`~._durations.hms_seconds`) come as polars' own string views."""
     src = body.source
     if (src.in_memory or not body.plain or len(delimiter) != 1 or delimiter in "\r\n\"" or not names
             or src.size - body.offset < FAST_MIN_BYTES):
@@ -203,6 +226,7 @@ def read_fast(body: Body, sample: bytes, names: list[str], include: list[str], t
         if not every_line_has(src.path, body.offset, end, ord(delimiter), nf - 1):
             return None
     words = [w for w in nulls if w]
+    longest_word = max(len(w.encode()) for w in words)
     cols = {}
     for name in include:
         # polars' columns come in many chunks: each is joined into one array by polars as it is taken
@@ -215,13 +239,23 @@ def read_fast(body: Body, sample: bytes, names: list[str], include: list[str], t
             if np.isinf(values).any():
                 return None  # 'inf' is null (NaN) for pyarrow, 'Inf' infinite: polars cannot tell them apart
             cols[name] = from_numpy(values)
+        elif name in encoded and (enc := _dictionary(pl, s, words)) is not None:
+            cols[name] = enc
         else:
-            is_null_word = s.is_in(words)
-            if is_null_word.any():
-                s = s.set(is_null_word, None)
-            cols[name] = s.to_arrow().cast(pa.string())
+            shortest = s.str.len_bytes().min()
+            if shortest is not None and shortest <= longest_word:  # only short cells can be null words
+                is_null_word = s.is_in(words)
+                if is_null_word.any():
+                    s = s.set(is_null_word, None)
+            # durations stay polars' string views (no copy); other text as pyarrow's reader types it
+            cols[name] = s.to_arrow(compat_level=pl.CompatLevel.newest()) if name in views else \
+                s.to_arrow().cast(pa.string())
     del df
     return pa.table(cols)
+
+
+def dictionary_codes(indices: pa.Array, labels: list[str]) -> pa.DictionaryArray:
+    return pa.DictionaryArray.from_arrays(indices, string_array(labels))
 
 
 __all__ = ["read_fast", "FAST_MIN_BYTES", "every_line_has"]
