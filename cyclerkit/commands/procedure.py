@@ -56,6 +56,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--t-max-C", type=TEMPERATURE_C, dest="t_max_C", default=60.0,
                    help="safety temperature limit written into the procedure, degC (default 60)")
     p.add_argument("--no-plots", action="store_true", help="skip the PNG plot of the procedure")
+    from .report import add_report_option
+    add_report_option(p)
 
 
 def procedure_to_dir(*, profile: str | Path, out_dir: str | Path, min_pulse_s: float | None = None,
@@ -63,13 +65,14 @@ def procedure_to_dir(*, profile: str | Path, out_dir: str | Path, min_pulse_s: f
                      levels: int = 4, blocks: int | None = None, time_step_s: float = 1.0,
                      resample_s: float = 1.0, standing_as_rest: bool = True, thresholds: Any = None,
                      tolerances: Any = None, t_max_C: float = 60.0, plots: bool = True, mode: str = "current",
-                     v_min: float | None = None, v_max: float | None = None) -> Any:
+                     v_min: float | None = None, v_max: float | None = None,
+                     profile_label: str | None = None) -> Any:
     """Python equivalent of ``cyclerkit procedure``; returns the
-    :class:`cyclerkit.vehicle.procedure.Procedure`."""
+    :class:`cyclerkit.vehicle.procedure.Procedure`.  *profile_label* is the
+    profile's name recorded in procedure.json (default the *profile* path)."""
     from ..vehicle.phases import PhaseThresholds, battery_size_factor
     from ..vehicle.procedure import (Tolerances, min_pulse_for_window, min_pulse_from_parameters,
                                      procedure_from_profile, resample_profile)
-    import json
 
     from .._io import atomic_path, write_text_atomic
     from ..vehicle.profile import read_profile_parquet
@@ -77,10 +80,8 @@ def procedure_to_dir(*, profile: str | Path, out_dir: str | Path, min_pulse_s: f
     df, meta = read_profile_parquet(profile)
     cell_doc = None
     if cell is not None:
-        try:
-            cell_doc = json.loads(Path(cell).read_text())
-        except (OSError, ValueError) as exc:
-            raise DataError(f"{cell}: cannot read parameters.json: {exc}") from exc
+        from ..cell.params_io import read_parameters
+        cell_doc, _ = read_parameters(cell)  # checked: types, ranges, OCV rising with SOC
     n_par = int(meta.get("n_parallel", 1))
     n_ser = int(meta.get("n_series", 1))
     src_cap = meta.get("cell_capacity_Ah")
@@ -172,7 +173,7 @@ def procedure_to_dir(*, profile: str | Path, out_dir: str | Path, min_pulse_s: f
                   # pack current -> procedure current (1/n_parallel, x capacity ratio)
                   "battery_size_factor": (1.0 if scale == "pack" else
                                           factor / n_par if column == "cell_current_A" else factor)}
-    proc.source.update({"profile": str(profile), "cycle": meta.get("cycle"), "vehicle": meta.get("vehicle"),
+    proc.source.update({"profile": profile_label or str(profile), "cycle": meta.get("cycle"), "vehicle": meta.get("vehicle"),
                         "repetitions": meta.get("repetitions"), "soc_start": soc_start, "soc_end": soc_end,
                         "temperature_C": temp_C})
     if mode == "power":
@@ -304,11 +305,20 @@ def run(args: argparse.Namespace) -> int:
                                 standing_as_rest=not args.standing_as_cc, thresholds=th, tolerances=tol,
                                 t_max_C=args.t_max_C, plots=not args.no_plots, mode=args.mode,
                                 v_min=args.v_min, v_max=args.v_max)
+    if args.report:
+        # the report covers the whole folder (the simulation beside the procedure), so it is
+        # rendered from the committed folder, as 'cyclerkit report DIR' would
+        from ..reports import render_report
+        from .report import _warn
+        with output_folder(args.out, command="report") as tmp:
+            done = render_report(Path(args.out), tmp, formats=args.report, name=Path(args.out).resolve().name)
+        _warn(done, Path(args.out).name)
     if args.json:
         emit(args, {"out": str(args.out), "steps": len(proc.steps), "min_pulse_s": proc.min_pulse_s,
                     "matching": proc.matching})
         return 0
-    print(matching_text(proc).split("\n\n#")[0].rstrip())
+    text = matching_text(proc)
+    print(text[:text.index("\n\n  # ")].rstrip() if "\n\n  # " in text else text.rstrip())
     print(f"wrote {Path(args.out) / 'procedure.json'}, matching_report.txt, current_profile.csv")
     if not proc.matching["within_tolerance"]:
         print("WARNING: the procedure does not match the profile within the tolerances (see the report)")

@@ -45,13 +45,22 @@ PROFILE_COLUMNS: dict[str, str] = {
     "accessory_power_W": "accessory load, W (drawn)",
     "battery_power_demand_W": "battery power asked of the pack, W, + = CHARGING",
     "battery_power_W": "battery power delivered by the pack, W, + = CHARGING",
-    "unmet_power_W": "demanded minus delivered battery power, W",
+    "pack_power_W": "pack terminal power (= battery_power_W), W, + = CHARGING: the power-mode profile of the pack",
+    "cell_power_W": "power of one cell (pack power / cells), W, + = CHARGING: the power-mode profile of a cell",
+    "unmet_power_W": "discharge power asked of the pack and not delivered, W (>= 0)",
+    "regen_refused_W": "charge power the pack refused (full at soc_max, voltage / current limit), W (>= 0): "
+                       "its braking went to the friction brakes",
     "pack_current_A": "pack current, A, + = CHARGING",
     "cell_current_A": "current of one cell (pack / n_parallel), A, + = CHARGING",
     "pack_voltage_V": "pack terminal voltage at the interval start with its current applied, V",
     "cell_voltage_V": "cell terminal voltage (as pack_voltage_V), V",
+    "soc_start": "state of charge, fraction, at the interval start",
     "soc": "state of charge, fraction, at the interval end",
     "temperature_C": "cell temperature, degC, at the interval end",
+    "speed_achieved_m_s": "estimated average speed actually driven (trace speed minus the deficit a shortfall "
+                          "opens), m/s",
+    "distance_m": "distance actually driven over the interval, m (0 when not driven)",
+    "driven": "the interval was driven (False from the empty cut-off on)",
     "limit_torque": "motor peak torque (constant-torque region) clipped the demand",
     "limit_power": "motor power (constant-power region of the envelope) clipped the demand",
     "limit_speed": "motor above its maximum speed",
@@ -60,6 +69,7 @@ PROFILE_COLUMNS: dict[str, str] = {
     "limit_battery_voltage": "pack voltage limit clipped the current",
     "limit_battery_power": "demanded power beyond what the pack can deliver",
     "limit_battery_empty": "pack SOC at soc_min: from here on nothing is delivered",
+    "limit_soc_max": "charging cut at soc_max (the refused part is in regen_refused_W)",
     "regen_limited": "braking beyond the generating envelope went to the friction brakes",
 }
 
@@ -77,7 +87,10 @@ def profile_metadata(result: DriveResult, *, cell_source: str = "") -> dict[str,
         "sign_convention": "battery power and current > 0 CHARGE",
         "hold": "zero-order hold: each row holds from time_s for duration_s",
         "n_series": pack.n_series, "n_parallel": pack.n_parallel,
+        "soc_window": [pack.soc_min, pack.soc_max],
+        "power_columns": {"pack": "pack_power_W", "cell": "cell_power_W", "unit": "W", "sign": "+ = CHARGING"},
         "cell_capacity_Ah": result.cell_capacity_Ah,
+        "cell_thermal": result.cell.get("thermal"),
         "cycle": result.cycle.name, "cycle_source": result.cycle.source,
         "repetitions": result.cycle.repetitions, "vehicle": result.config.name,
         "vehicle_source": result.config.source, "cell_source": cell_source,
@@ -117,7 +130,13 @@ def read_profile_parquet(path: str | Path) -> tuple[pd.DataFrame, dict[str, Any]
     except (OSError, ValueError) as exc:
         raise DataError(f"{path}: cannot read profile Parquet: {exc}") from exc
     raw = (table.schema.metadata or {}).get(PROFILE_META_KEY)
-    meta = json.loads(raw) if raw else {}
+    try:
+        meta = json.loads(raw) if raw else {}
+    except ValueError:
+        meta = None
+    if not isinstance(meta, dict):
+        raise DataError(f"{path}: the profile's cyclerkit metadata is damaged (not a JSON object); "
+                        "write it again with cyclerkit simulate")
     df = table.to_pandas()
     for col in ("time_s", "duration_s"):
         if col not in df:

@@ -1,0 +1,174 @@
+"""The report as a paginated A4 PDF (matplotlib's PDF backend: embedded TrueType text that
+pdftotext / pypdf extract, the figures as the same 150 dpi images as the HTML's, nothing to
+install beyond matplotlib).
+
+A simple flow layout: headings, paragraphs, key-value lists, tables (split over pages, the
+header repeated) and figures (each drawn into a region of the page) go down the page; an item
+that does not fit starts a new page.  Page numbers and the title are in the footer.
+"""
+from __future__ import annotations
+
+import textwrap
+from pathlib import Path
+from .document import Figure, KeyValues, Notes, Paragraph, Report, Table
+from .style import plt, rc
+
+PAGE_W, PAGE_H = 8.27, 11.69     # A4, inches
+MARGIN_X, MARGIN_TOP, MARGIN_BOTTOM = 0.6, 0.6, 0.7
+WIDTH = PAGE_W - 2 * MARGIN_X
+PT = 1 / 72.0                    # inch per point
+CHAR_W = 0.52                    # mean glyph width of DejaVu Sans, em
+MONO_W = 0.602                   # glyph width of DejaVu Sans Mono, em
+
+
+class _Pages:
+    def __init__(self, pdf, title: str):
+        self.pdf, self.title = pdf, title
+        self.fig = None
+        self.n = 0
+        self.y = 0.0
+
+    def new(self) -> None:
+        self.close()
+        self.fig = plt().figure(figsize=(PAGE_W, PAGE_H))
+        self.n += 1
+        self.y = PAGE_H - MARGIN_TOP
+        self.fig.text(MARGIN_X / PAGE_W, 0.35 / PAGE_H, self.title, fontsize=7, color="0.4")
+        self.fig.text(1 - MARGIN_X / PAGE_W, 0.35 / PAGE_H, f"page {self.n}", fontsize=7, color="0.4", ha="right")
+
+    def close(self) -> None:
+        if self.fig is not None:
+            self.pdf.savefig(self.fig)
+            plt().close(self.fig)
+            self.fig = None
+
+    def need(self, h: float) -> None:
+        if self.fig is None or self.y - h < MARGIN_BOTTOM:
+            self.new()
+
+    def text(self, s: str, fs: float = 8.5, *, weight: str = "normal", color: str = "k", x: float = 0.0,
+             family: str = "sans-serif", gap: float = 0.3) -> None:
+        lines = []
+        per = max(20, int((WIDTH - x) / (fs * PT * (CHAR_W + (0.08 if weight == "bold" else 0.0)))))
+        for para in str(s).splitlines() or [""]:
+            lines += textwrap.wrap(para, per) or [""]
+        lh = fs * PT * 1.35
+        for ln in lines:
+            self.need(lh)
+            self.fig.text((MARGIN_X + x) / PAGE_W, (self.y - fs * PT) / PAGE_H, ln, fontsize=fs, weight=weight,
+                          color=color, family=family)
+            self.y -= lh
+        self.y -= gap * fs * PT
+
+    def table(self, t: Table) -> None:
+        """A table in a monospaced font, one text per row (matplotlib lays out each text
+        separately, and a text per cell made the PDF of a report most of its time)."""
+        cols = len(t.columns)
+        if not cols:
+            return
+        width = [max([len(str(c)) for c in [t.columns[j]] + [r[j] if j < len(r) else "" for r in t.rows]] + [2])
+                 for j in range(cols)]
+        width = [min(w, 30) for w in width]   # longer cells are cut (…); the HTML has them whole
+        total = sum(width) + 2 * (cols - 1)
+        fs = max(4.2, min(7.5, WIDTH / (total * MONO_W * PT)))
+        lh = fs * PT * 1.45
+        if t.title:
+            self.text(t.title, 8.5, weight="bold", gap=0.2)
+
+        def cell(s: str, j: int) -> str:
+            s = str(s) if j < cols else ""
+            s = s if len(s) <= width[j] else s[:width[j] - 1] + "…"
+            return s.ljust(width[j]) if j == 0 or not _numeric(s) else s.rjust(width[j])
+
+        def row(cells, bold=False, colour="k"):
+            self.need(lh)
+            line = "  ".join(cell(cells[j] if j < len(cells) else "", j) for j in range(cols))
+            self.fig.text(MARGIN_X / PAGE_W, (self.y - fs * PT) / PAGE_H, line, fontsize=fs, color=colour,
+                          family="monospace")
+            self.y -= lh
+
+        row(t.columns, colour="#0b3d6b")
+        for k, r in enumerate(t.rows):
+            if self.y - lh < MARGIN_BOTTOM:
+                self.new()
+                row(t.columns, colour="#0b3d6b")
+            cls = t.row_classes[k] if k < len(t.row_classes) else ""
+            row(r, colour="#B00000" if cls == "flagged" else "0.45" if cls == "extrapolated" else "k")
+        if t.note:
+            self.text(t.note, 7, color="0.35", gap=0.6)
+        else:
+            self.y -= 0.1
+
+    def figure(self, f: Figure, image: bytes | str) -> None:
+        w, h = f.size_in
+        rgb = None
+        if isinstance(image, bytes):
+            import io
+
+            import matplotlib.image as mpimg
+            rgb = mpimg.imread(io.BytesIO(image), format="png")[..., :3]  # no alpha: one image stream, not two
+            h = w * rgb.shape[0] / rgb.shape[1]   # the drawn (tight) aspect
+        scale = min(1.0, WIDTH / w, (PAGE_H - MARGIN_TOP - MARGIN_BOTTOM - 0.6) / h)
+        w, h = w * scale, h * scale
+        self.need(h + 0.45)
+        self.text(f.title, 9, weight="bold", gap=0.1)
+        if rgb is not None:
+            x0 = MARGIN_X + (WIDTH - w) / 2
+            ax = self.fig.add_axes((x0 / PAGE_W, (self.y - h) / PAGE_H, w / PAGE_W, h / PAGE_H))
+            ax.imshow(rgb, interpolation="none", aspect="auto")
+            ax.axis("off")
+            self.y -= h + 0.05
+        else:
+            self.text(f"This figure could not be drawn: {image}", 8, color="#B00000", gap=0.5)
+        if f.caption:
+            self.text(f.caption, 7, color="0.3", gap=0.8)
+
+
+def _numeric(s: str) -> bool:
+    return bool(s) and (s[0].isdigit() or s[0] in "-−+.–") and not any(c.isalpha() for c in s.replace("e", ""))
+
+
+def write_pdf(report: Report, path: Path, images: dict[str, bytes | str]) -> Path:
+    """Write *report* as an A4 PDF to *path* (a temporary name of the caller's atomic write);
+    *images* maps each figure's key to its PNG (or to why it could not be drawn)."""
+    import matplotlib
+    from matplotlib.backends.backend_pdf import PdfPages
+    with matplotlib.rc_context(rc()), PdfPages(path, metadata={"Title": report.title, "Creator": "cyclerkit",
+                                                                "CreationDate": None}) as pdf:
+        pg = _Pages(pdf, report.title)
+        pg.new()
+        pg.text(report.title, 16, weight="bold", gap=0.2)
+        if report.subtitle:
+            pg.text(report.subtitle, 9, color="0.3", gap=0.8)
+        if report.key_figures:
+            pg.table(Table(["key figure", "value"], [[k, v] for k, v in report.key_figures]))
+        if report.missing:
+            pg.text("Missing or unreadable in the results folder (the report shows the rest):", 9,
+                    weight="bold", color="#B00000", gap=0.2)
+            pg.table(Table(["file", "would give", "why"], [list(m) for m in report.missing]))
+        for sec in report.sections:
+            # keep a heading with the start of its section (no heading alone at a page's foot)
+            first = sec.blocks[0] if sec.blocks else None
+            pg.need(min(WIDTH / first.size_in[0], 1.0) * first.size_in[1] + 0.95 if isinstance(first, Figure) else 1.3)
+            pg.text(sec.title, 12, weight="bold", gap=0.4)
+            for b in sec.blocks:
+                if isinstance(b, Paragraph):
+                    pg.text(b.text, 8, color={"warning": "#B00000", "muted": "0.35"}.get(b.kind, "k"), gap=0.7)
+                elif isinstance(b, KeyValues):
+                    pg.table(Table(["", ""], [[k, v] for k, v in b.items]))
+                elif isinstance(b, Table):
+                    pg.table(b)
+                elif isinstance(b, Figure):
+                    pg.figure(b, images.get(b.key, "not drawn"))
+                elif isinstance(b, Notes):
+                    for head, meaning, todo in b.items:
+                        pg.text("• " + head, 8, weight="bold", gap=0.1)
+                        if meaning:
+                            pg.text(meaning, 7.5, x=0.15, gap=0.1)
+                        if todo:
+                            pg.text("What to do: " + todo, 7.5, x=0.15, color="0.25", gap=0.6)
+        if report.failed:
+            pg.text("Figures that could not be drawn", 11, weight="bold", gap=0.3)
+            pg.table(Table(["figure", "reason"], [list(f) for f in report.failed]))
+        pg.close()
+    return path
