@@ -36,7 +36,10 @@ def join_columns(columns: list, decimals: list[int | None], *, sep: str = "\t", 
     """Rows of text from columns, formatted and joined in C++ (pyarrow):
     numeric columns are rounded to their *decimals* and written in the
     shortest fixed-point form (``3``, ``0.1``, ``-2.5``); string columns
-    (lists, arrays or one string for every row) are written as they are.
+    (lists, arrays, Arrow arrays, ``(codes, labels)`` pairs or one string for
+    every row) are written as they are.  A column of a few distinct strings
+    is best given as ``(codes, labels)``: it is gathered in C++, where a numpy
+    array of strings costs more to convert than the whole join.
     Every row ends with *line_end*.  ~3x faster than Python formatting on a
     360 000-row profile."""
     import pyarrow as pa
@@ -45,7 +48,7 @@ def join_columns(columns: list, decimals: list[int | None], *, sep: str = "\t", 
     n = None
     for c in columns:
         if not isinstance(c, str):
-            n = len(c)
+            n = len(c[0]) if isinstance(c, tuple) else len(c)
             break
     if n is None or n == 0:
         return ""
@@ -53,6 +56,10 @@ def join_columns(columns: list, decimals: list[int | None], *, sep: str = "\t", 
     for c, d in zip(columns, decimals):
         if isinstance(c, str):
             arrs.append(pa.scalar(c, pa.string()))
+        elif isinstance(c, tuple):
+            arrs.append(pa.array(list(c[1]), pa.string()).take(pa.array(np.asarray(c[0], dtype=np.int64))))
+        elif isinstance(c, pa.Array):
+            arrs.append(c.cast(pa.string()))
         elif d is None:
             arrs.append(pa.array(c, pa.string()))
         else:

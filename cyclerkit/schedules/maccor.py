@@ -329,6 +329,7 @@ def read_maccor(path: str | Path, *, load_waveforms: bool = True) -> Schedule:
                     "where": where, "safety": safety_ends})
     safety, is_safety = _derive_safety(raw, len(raw))
     steps: list[Step] = []
+    waveforms: dict[str, Path] | None = None  # stem -> .MWF file next to the schedule
     do_stack: dict[str, list[str]] = {}
     for k, r in enumerate(raw, 1):
         where, st = r["where"], r["type"]
@@ -393,8 +394,13 @@ def read_maccor(path: str | Path, *, load_waveforms: bool = True) -> Schedule:
         elif st == "FastWave":
             prof = None
             if load_waveforms:
-                cand = [p for p in path.parent.iterdir() if p.stem == r["value"] and p.suffix.lower() == ".mwf"]
-                prof = read_mwf(cand[0]) if cand else None
+                if waveforms is None:  # the folder listed once, not once per FastWave step
+                    waveforms = {}
+                    for p in sorted(path.parent.iterdir()):
+                        if p.suffix.lower() == ".mwf":
+                            waveforms.setdefault(p.stem, p)
+                cand = waveforms.get(r["value"])
+                prof = read_mwf(cand) if cand is not None else None
             steps.append(Step("profile", label, profile=prof, note=f"FastWave {r['value']}"
                                                                  + ("" if prof is not None else " (waveform file not found)")))
         elif st in ("Chg Func", "Dis Func"):

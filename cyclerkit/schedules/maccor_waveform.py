@@ -58,9 +58,10 @@ def mwf_text(profile: Profile, *, voltage_min_V: float, voltage_max_V: float, re
     v = profile.values
     charge = v > 0
     mode = "I" if profile.quantity == "current_A" else "P"
-    head = np.where(charge, f"C\t{mode}", np.where(v == 0, "D\tI", f"D\t{mode}"))
+    # per-row text as codes into a few labels (gathered in C++, no numpy string arrays)
+    head = (np.where(charge, 1, np.where(v == 0, 2, 0)), [f"D\t{mode}", f"C\t{mode}", "D\tI"])
     rep = f"{report_s:.6f}"
-    tails = np.where(charge, f"V\t>=\t{voltage_max_V:.6f}\tT\t{rep}\tA", f"V\t<=\t{voltage_min_V:.6f}\tT\t{rep}\tA")
+    tails = (charge.astype(np.int64), [f"V\t<=\t{voltage_min_V:.6f}\tT\t{rep}\tA", f"V\t>=\t{voltage_max_V:.6f}\tT\t{rep}\tA"])
     return join_columns([head, np.abs(v), "", "", profile.duration_s, tails],
                         [None, VALUE_DECIMALS, None, None, DURATION_DECIMALS, None], sep="\t", line_end="\r\n")
 
@@ -107,36 +108,33 @@ def read_mwf(path: str | Path) -> Profile:
     except OSError as exc:
         raise ParseError(path, f"cannot read waveform file: {exc}") from exc
     text = raw.decode("latin-1")
-    lines = text.splitlines()
     start = 0
-    if lines and lines[0].lower().startswith("maccor waveform file version"):
+    if text[:64].lower().startswith("maccor waveform file version"):
         # v1.1: 27 header lines, then a column-name line
         start = 28
-    parsed = _fast_rows(text, start)
+    parsed = _fast_rows(raw if start == 0 else "\n".join(text.splitlines()[start:]).encode("latin-1"))
     if parsed is None:
-        parsed = _slow_rows(path, lines, start)
-    types, modes, vals, durs = parsed
-    v = np.asarray(vals, float)
-    sign = np.where(np.asarray(types) == "C", 1.0, -1.0)
-    m = np.asarray(modes)
+        parsed = _slow_rows(path, text.splitlines(), start)
+    charge, power, v, d = parsed
+    sign = np.where(charge, 1.0, -1.0)
     nz = v != 0
-    if nz.any() and not ((m[nz] == "I").all() or (m[nz] == "P").all()):
+    if nz.any() and not (power[nz].all() or not power[nz].any()):
         raise ParseError(path, "rows mix current (I) and power (P) set-points; cyclerkit holds one quantity")
-    quantity = "power_W" if nz.any() and m[nz][0] == "P" else "current_A"
-    d = np.asarray(durs, float)
+    quantity = "power_W" if nz.any() and power[nz][0] else "current_A"
     t0 = np.concatenate([[0.0], np.cumsum(d)[:-1]])
     return Profile(t0, d, sign * v + 0.0, quantity)
 
 
-def _fast_rows(text: str, start: int):
-    """Columns of a well-formed file through pyarrow's C++ CSV parser (None:
+def _fast_rows(body: bytes):
+    """``(charge, power, value, duration)`` arrays of a well-formed file
+    through pyarrow's C++ CSV parser, the row checks done in C++ too (None:
     let the line-by-line reader find and name the problem)."""
     import pyarrow as pa
+    import pyarrow.compute as pc
     import pyarrow.csv as pcsv
-    body = text if start == 0 else "\n".join(text.splitlines()[start:])
     names = [f"c{k}" for k in range(12)]
     try:
-        tab = pcsv.read_csv(pa.py_buffer(body.encode("latin-1")),
+        tab = pcsv.read_csv(pa.py_buffer(body),
                             read_options=pcsv.ReadOptions(column_names=names),
                             parse_options=pcsv.ParseOptions(delimiter="\t"),
                             convert_options=pcsv.ConvertOptions(include_columns=["c0", "c1", "c2", "c5"],
@@ -144,12 +142,16 @@ def _fast_rows(text: str, start: int):
                                                                               "c2": pa.float64(), "c5": pa.float64()}))
     except (pa.ArrowInvalid, ValueError):
         return None
-    if tab.num_rows == 0:
+    if tab.num_rows == 0 or any(tab[c].null_count for c in ("c0", "c1", "c2", "c5")):
         return None
-    t, m = tab["c0"].to_numpy(zero_copy_only=False), tab["c1"].to_numpy(zero_copy_only=False)
+    charge, power = pc.equal(tab["c0"], "C"), pc.equal(tab["c1"], "P")
+    ok = pc.and_(pc.or_(charge, pc.equal(tab["c0"], "D")), pc.or_(power, pc.equal(tab["c1"], "I")))
+    if not pc.all(ok).as_py():
+        return None
     v, d = tab["c2"].to_numpy(), tab["c5"].to_numpy()
-    ok = (((t == "C") | (t == "D")) & ((m == "I") | (m == "P")) & np.isfinite(v) & np.isfinite(d) & (d > 0) & (v >= 0))
-    return (t, m, v, d) if ok.all() else None
+    if not (np.isfinite(v).all() and np.isfinite(d).all() and (d > 0).all() and (v >= 0).all()):
+        return None
+    return charge.to_numpy(), power.to_numpy(), v, d
 
 
 def _slow_rows(path: Path, lines: list[str], start: int):
@@ -175,4 +177,4 @@ def _slow_rows(path: Path, lines: list[str], start: int):
         durs.append(dur)
     if not vals:
         raise ParseError(path, "no waveform rows")
-    return types, modes, vals, durs
+    return np.asarray(types) == "C", np.asarray(modes) == "P", np.asarray(vals, float), np.asarray(durs, float)
