@@ -281,9 +281,14 @@ def ini_text(sections: list[tuple[str, list[tuple[str, str]]]], *, dialect: str 
 
 
 def write_arbin(schedule: Schedule, out_dir: str | Path, *, name: str | None = None, dialect: str = "sdu",
-                limits: FormatLimits | None = None, clip: bool = False, report: ClipReport | None = None) -> list[Path]:
+                limits: FormatLimits | None = None, clip: bool = False, report: ClipReport | None = None,
+                write_sims: bool = True) -> list[Path]:
     """Write ``<name>.sdu`` or ``.sdx`` and one simulation file per profile
-    piece (``<name>_sim<k>.txt``, at most ``limits.max_rows`` points each)."""
+    piece (``<name>_sim<k>.txt``, at most ``limits.max_rows`` points each).
+
+    With ``write_sims=False`` the simulation files are named but not written:
+    they are the same for both dialects, and :func:`~.export.export` writes
+    them once for the pair."""
     if dialect not in VERSIONS:
         raise DataError(f"Arbin dialect {dialect!r}: expected 'sdu' (MITS Pro 7) or 'sdx' (MITS Pro 8)")
     lim = limits or format_limits("arbin")
@@ -309,6 +314,9 @@ def write_arbin(schedule: Schedule, out_dir: str | Path, *, name: str | None = N
     written = []
     for lab, nms in names.items():
         for nm, p in zip(nms, pieces[lab]):
+            if not write_sims:
+                written.append(out / nm)
+                continue
             with atomic_path(out / nm) as tmp:
                 with open(tmp, "w", encoding="ascii", newline="") as fh:
                     fh.write(_sim_text(p))

@@ -215,8 +215,10 @@ def export(source: Drive | Schedule, targets: list[str], out_dir: str | Path, *,
             w = _writer(t)
             if t == "arbin":
                 files = []
-                for dia in arbin_dialects:
-                    files += w(sched, tmp, name=name, dialect=dia, limits=lim, clip=clip, report=report)
+                for j, dia in enumerate(arbin_dialects):
+                    # both dialects share the simulation files: written with the first
+                    files += w(sched, tmp, name=name, dialect=dia, limits=lim, clip=clip, report=report,
+                               write_sims=j == 0)
                 files = list(dict.fromkeys(files))  # both dialects share the simulation files
             else:
                 files = w(sched, tmp, name=name, limits=lim, clip=clip, report=report)
