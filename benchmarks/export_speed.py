@@ -6,7 +6,9 @@ temporary folder, read back, move into place), then all together as one
 
 Figures on a shared machine are noisy; the ratio against a baseline in the
 same run (``numpy.savetxt`` of the same two columns, the plainest way to put
-those numbers in a text file) is the comparable figure.
+those numbers in a text file) is the comparable figure, and the process's CPU
+time (all its threads) is printed beside the wall time: it moves less when
+other processes share the cores.
 
 Run: ``python benchmarks/export_speed.py [--hours 10] [--hz 10] [--repeats 3]``.
 """
@@ -31,13 +33,20 @@ RATING = rating_from({"capacity_Ah": 5.0, "voltage_limits_V": [2.5, 4.2]},
                      ("benchmark", {"max_charge_current_A": 20.0, "max_discharge_current_A": 30.0}))
 
 
+#: CPU seconds of the last :func:`_time` (median): on a loaded machine the
+#: process's own CPU time moves less than the wall clock
+CPU: list[float] = [0.0]
+
+
 def _time(fn, repeats: int) -> float:
     fn()
-    ts = []
+    ts, cpu = [], []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         fn()
         ts.append(time.perf_counter() - t0)
+        cpu.append(time.process_time() - c0)
+    CPU[0] = statistics.median(cpu)
     return statistics.median(ts)
 
 
@@ -59,16 +68,20 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         base = _time(lambda: np.savetxt(io.StringIO(), np.column_stack([dt * np.arange(n), vals]), fmt="%.6g"),
                      a.repeats)
-        print(f"{n} segments ({a.hours:g} h at {a.hz:g} Hz); baseline numpy.savetxt of 2 columns: {base:.3f} s")
+        base_cpu = CPU[0]
+        print(f"{n} segments ({a.hours:g} h at {a.hz:g} Hz); baseline numpy.savetxt of 2 columns: {base:.3f} s "
+              f"(CPU {base_cpu:.3f} s)")
         total = 0.0
         for t in ("maccor", "arbin", "pybamm", "csv"):
             s = _time(lambda t=t: export(prof, [t], Path(tmp) / t, rating=RATING, plan=plan), a.repeats)
             total += s
-            print(f"  profile -> {t:8s} {s:7.3f} s  ({s / base:5.2f} x baseline)")
+            print(f"  profile -> {t:8s} {s:7.3f} s  ({s / base:5.2f} x baseline)  CPU {CPU[0]:6.3f} s "
+                  f"({CPU[0] / base_cpu:5.2f} x)")
         s_all = _time(lambda: export(prof, list(TARGETS), Path(tmp) / "all", rating=RATING, plan=plan,
                                      strict=False), a.repeats)
-        print(f"  profile -> all      {s_all:7.3f} s  ({s_all / base:5.2f} x baseline; biologic and neware skipped: "
-              f"no verified profile step)  target < 2 s: {'met' if s_all < 2.0 else 'NOT met'}")
+        print(f"  profile -> all      {s_all:7.3f} s  ({s_all / base:5.2f} x baseline)  CPU {CPU[0]:6.3f} s "
+              f"({CPU[0] / base_cpu:5.2f} x; biologic and neware skipped: no verified profile step)  "
+              f"target < 2 s: {'met' if s_all < 2.0 else 'NOT met'}")
         s_p = _time(lambda: export(pulses, list(TARGETS), Path(tmp) / "pulses", rating=RATING, plan=plan), a.repeats)
         print(f"  60-step pulse procedure -> all 6 targets: {s_p:.3f} s")
 

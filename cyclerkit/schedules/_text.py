@@ -42,6 +42,14 @@ def join_columns(columns: list, decimals: list[int | None], *, sep: str = "\t", 
     array of strings costs more to convert than the whole join.
     Every row ends with *line_end*.  ~3x faster than Python formatting on a
     360 000-row profile."""
+    rows = row_texts(columns, decimals, sep=sep, line_end=line_end)
+    return "" if rows is None else rows_bytes(rows).decode("utf-8")
+
+
+def row_texts(columns: list, decimals: list[int | None], *, sep: str = "\t", line_end: str = "\n"):
+    """The rows of :func:`join_columns` as an Arrow string array, each row
+    with its *line_end* (None for no rows): :func:`rows_bytes` gives the
+    text of any run of rows without formatting them again."""
     import pyarrow as pa
     import pyarrow.compute as pc
 
@@ -51,7 +59,7 @@ def join_columns(columns: list, decimals: list[int | None], *, sep: str = "\t", 
             n = len(c[0]) if isinstance(c, tuple) else len(c)
             break
     if n is None or n == 0:
-        return ""
+        return None
     arrs = []
     for c, d in zip(columns, decimals):
         if isinstance(c, str):
@@ -67,9 +75,24 @@ def join_columns(columns: list, decimals: list[int | None], *, sep: str = "\t", 
             if not np.isfinite(a).all():
                 raise DataError("cannot write NaN or infinite values into a schedule file")
             arrs.append(pc.cast(pa.array(a), pa.string()))
-    rows = pc.binary_join_element_wise(*arrs, sep) if len(arrs) > 1 else arrs[0]
-    lst = pa.ListArray.from_arrays(pa.array([0, n], pa.int32()), rows)
-    return pc.binary_join(lst, line_end)[0].as_py() + line_end
+    arrs.append(pa.scalar(line_end, pa.string()))
+    # the separator goes between the fields, the line end after the last one
+    rows = pc.binary_join_element_wise(*arrs[:-1], sep) if len(arrs) > 2 else arrs[0]
+    return pc.binary_join_element_wise(rows, arrs[-1], "")
+
+
+def rows_bytes(rows, start: int = 0, stop: int | None = None) -> bytes:
+    """The bytes of rows ``start:stop`` of a :func:`row_texts` array: one
+    slice of its data buffer (the rows lie back to back)."""
+    import pyarrow as pa
+
+    stop = len(rows) if stop is None else min(stop, len(rows))
+    if stop <= start:
+        return b""
+    width = np.int64 if pa.types.is_large_string(rows.type) else np.int32
+    off = np.frombuffer(rows.buffers()[1], dtype=width, count=len(rows) + 1, offset=rows.offset * np.dtype(width).itemsize)
+    data = rows.buffers()[2]
+    return data[int(off[start]):int(off[stop])].to_pybytes()
 
 
 def hms(seconds: float) -> str:

@@ -30,10 +30,10 @@ import numpy as np
 
 from .._io import atomic_path
 from ..errors import DataError, ParseError
-from ._text import hms, num, parse_hms, safe_name
+from ._text import hms, num, parse_hms, rows_bytes, safe_name
 from .limits import ClipReport, FormatLimits, check_profile_segments, format_limits
-from .maccor_waveform import MAX_NAME, quantise, read_mwf, split_rows, write_mwf
-from .model import NEXT, End, SafetyLimits, Schedule, Step, validate
+from .maccor_waveform import MAX_NAME, check_name, mwf_rows, quantise, read_mwf, split_rows, write_mwf_bytes
+from .model import NEXT, End, Profile, SafetyLimits, Schedule, Step, validate
 
 HEADER = ("<?xml version=\"1.0\" encoding=\"UTF-8\"?>\n<?maccor-application progid=\"Maccor Procedure File\"?>\n"
           "<MaccorTestProcedure>\n  <header>\n    <BuildTestVersion>\n      <major>1</major>\n      <minor>5</minor>\n"
@@ -229,23 +229,33 @@ def write_maccor(schedule: Schedule, out_dir: str | Path, *, name: str | None = 
     safety = schedule.safety or SafetyLimits()
     safety.require("maccor")
     waves: dict[str, list[str]] = {}
-    pending: list[tuple[Path, Any]] = []
+    pending: list[tuple[Path, tuple[int, int, int]]] = []  # file, (profile, first row, end row)
+    profiles: list[tuple[Profile, float, float, float]] = []  # quantised profile, V window, report interval
     n_prof = sum(1 for s in schedule.steps if s.kind == "profile")
     for j, s in enumerate((s for s in schedule.steps if s.kind == "profile"), 1):
         prof = check_profile_segments(s.profile, min_segment_s=lim.min_segment_s, target="Maccor FastWave",
                                       clip=clip, report=report, label=f"{schedule.name} {s.label!r}")
-        pieces = split_rows(quantise(prof), lim.max_rows)
+        whole = quantise(prof)
+        pieces = split_rows(whole, lim.max_rows)
         base = safe_name(stem, MAX_NAME - 6) + (f"_{j}" if n_prof > 1 else "")
         names = [base if len(pieces) == 1 else f"{base}_{k:03d}" for k in range(1, len(pieces) + 1)]
         waves[s.label] = names
         vmin, vmax = _operating_window(s, safety)
+        profiles.append((whole, vmin, vmax, report_s or min(s.log_interval_s, 1.0)))
+        first = 0
         for nm, piece in zip(names, pieces):
-            pending.append((out / f"{nm}.MWF", (piece, vmin, vmax, report_s or min(s.log_interval_s, 1.0))))
+            check_name(out / f"{nm}.MWF")
+            pending.append((out / f"{nm}.MWF", (len(profiles) - 1, first, first + piece.values.size)))
+            first += piece.values.size
     text = maccor_text(schedule, waveform_names=waves, limits=lim, clip=clip, report=report)
     out.mkdir(parents=True, exist_ok=True)
     written = []
-    for path, (piece, vmin, vmax, rep) in pending:
-        written.append(write_mwf(path, piece, voltage_min_V=vmin, voltage_max_V=vmax, report_s=rep))
+    rows: dict[int, Any] = {}  # each profile formatted once, then cut into its files
+    for path, (k, a, b) in pending:
+        if k not in rows:
+            whole, vmin, vmax, rep = profiles[k]
+            rows[k] = mwf_rows(whole, voltage_min_V=vmin, voltage_max_V=vmax, report_s=rep)
+        written.append(write_mwf_bytes(path, b"" if rows[k] is None else rows_bytes(rows[k], a, b)))
     target = out / f"{stem}.000"
     with atomic_path(target) as tmp:
         with open(tmp, "w", encoding="ascii", errors="replace", newline="") as fh:

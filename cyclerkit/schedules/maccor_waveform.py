@@ -25,7 +25,7 @@ import numpy as np
 
 from .._io import atomic_path
 from ..errors import DataError, ParseError
-from ._text import join_columns
+from ._text import row_texts, rows_bytes
 from .model import Profile
 
 #: Maccor's waveform base names are kept below 25 ASCII characters (BEEP's check; UNVERIFIED as Maccor's own)
@@ -55,6 +55,14 @@ def quantise(profile: Profile) -> Profile:
 
 def mwf_text(profile: Profile, *, voltage_min_V: float, voltage_max_V: float, report_s: float = 1.0) -> str:
     """The rows of one MWF v1.0 file for *profile* (already quantised)."""
+    rows = mwf_rows(profile, voltage_min_V=voltage_min_V, voltage_max_V=voltage_max_V, report_s=report_s)
+    return "" if rows is None else rows_bytes(rows).decode("ascii")
+
+
+def mwf_rows(profile: Profile, *, voltage_min_V: float, voltage_max_V: float, report_s: float = 1.0):
+    """The MWF rows of *profile* (already quantised) as an Arrow string
+    array, each with its CRLF (None for no rows): a long profile is
+    formatted once and cut into files with :func:`~._text.rows_bytes`."""
     v = profile.values
     charge = v > 0
     mode = "I" if profile.quantity == "current_A" else "P"
@@ -62,8 +70,8 @@ def mwf_text(profile: Profile, *, voltage_min_V: float, voltage_max_V: float, re
     head = (np.where(charge, 1, np.where(v == 0, 2, 0)), [f"D\t{mode}", f"C\t{mode}", "D\tI"])
     rep = f"{report_s:.6f}"
     tails = (charge.astype(np.int64), [f"V\t<=\t{voltage_min_V:.6f}\tT\t{rep}\tA", f"V\t>=\t{voltage_max_V:.6f}\tT\t{rep}\tA"])
-    return join_columns([head, np.abs(v), "", "", profile.duration_s, tails],
-                        [None, VALUE_DECIMALS, None, None, DURATION_DECIMALS, None], sep="\t", line_end="\r\n")
+    return row_texts([head, np.abs(v), "", "", profile.duration_s, tails],
+                     [None, VALUE_DECIMALS, None, None, DURATION_DECIMALS, None], sep="\t", line_end="\r\n")
 
 
 def split_rows(profile: Profile, max_rows: int | None) -> list[Profile]:
@@ -81,13 +89,24 @@ def split_rows(profile: Profile, max_rows: int | None) -> list[Profile]:
 def write_mwf(path: str | Path, profile: Profile, *, voltage_min_V: float, voltage_max_V: float,
               report_s: float = 1.0) -> Path:
     """Write one MWF v1.0 file atomically (ASCII, CRLF)."""
+    check_name(path)
+    text = mwf_text(profile, voltage_min_V=voltage_min_V, voltage_max_V=voltage_max_V, report_s=report_s)
+    return write_mwf_bytes(path, text.encode("ascii"))
+
+
+def check_name(path: str | Path) -> None:
+    """Refuse a waveform name Maccor would not take (:data:`MAX_NAME`)."""
     path = Path(path)
     if len(path.stem) > MAX_NAME or not path.stem.isascii():
         raise DataError(f"{path.name}: a Maccor waveform name must be ASCII and at most {MAX_NAME} characters")
-    text = mwf_text(profile, voltage_min_V=voltage_min_V, voltage_max_V=voltage_max_V, report_s=report_s)
+
+
+def write_mwf_bytes(path: str | Path, data: bytes) -> Path:
+    """Write the rows *data* (from :func:`mwf_rows`) as one MWF file, atomically."""
+    path = Path(path)
+    check_name(path)
     with atomic_path(path) as tmp:
-        with open(tmp, "w", encoding="ascii", newline="") as fh:
-            fh.write(text)
+        tmp.write_bytes(data)
     return path
 
 
