@@ -25,6 +25,7 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 
 from ..errors import ParseError
+from ._fast import read_fast
 from ._layout import Layout
 from ._source import Body
 
@@ -171,13 +172,19 @@ def _read(body: Body, sample, names, mapping, delimiter, first_line, encoding, l
     slow_line_of = None
     if not sample.strip():
         raise ParseError(body.path, f"no data rows after the header on line {first_line - 1}")
+    # a large undamaged body: polars' faster reader where it provably gives pyarrow's columns
+    encoded = frozenset(names[i] for t, (i, _, spec) in mapping.items() if t == "_state" and spec.kind == "str")
+    views = frozenset(names[i] for i, _, spec in mapping.values() if spec.kind == "duration")
+    table = read_fast(body, sample, names, include, types, delimiter, NULLS, encoded, views) \
+        if quote is False and decimal == "." and line_numbers is None and encoding.startswith("utf") else None
     undecodable: list[BaseException] = []
     try:
-        with _rejected_rows_not_utf8(undecodable):
-            table = pacsv.read_csv(body.stream(), read_options=read_opts, parse_options=parse_opts,
-                                   convert_options=convert(types))
-        if undecodable:
-            raise _NotUtf8()
+        if table is None:
+            with _rejected_rows_not_utf8(undecodable):
+                table = pacsv.read_csv(body.stream(), read_options=read_opts, parse_options=parse_opts,
+                                       convert_options=convert(types))
+            if undecodable:
+                raise _NotUtf8()
     except pa.ArrowInvalid as exc:
         if _is_utf8_error(exc) or undecodable:
             raise _NotUtf8() from None
