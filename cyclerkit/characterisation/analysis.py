@@ -75,6 +75,13 @@ class TestAnalysis:
     rc_fits: pd.DataFrame | None = None
     arx_fits: pd.DataFrame | None = None
     fast_fits: pd.DataFrame | None = None
+    #: pulse-set fits (:mod:`.rc_pulse_set`): one row per set, and the fit behind each row
+    set_fits: pd.DataFrame | None = None
+    set_fit_objects: dict[int, Any] = field(default_factory=dict)
+    #: the fits the table's RC pairs come from ("relaxation fits" / "pulse-set fits")
+    rc_family: str = ""
+    #: the OCV between the rests of each pulse set as its fit found it (:func:`.rc_pulse_set.set_ocv_curves`)
+    set_ocv_curves: list[dict[str, Any]] = field(default_factory=list)
     spectra: pd.DataFrame | None = None
     table: pd.DataFrame | None = None
     thermal: ThermalFit | None = None

@@ -88,6 +88,37 @@ def points_to_grid(soc, values, grid, *, stderr=None, merge_tol: float = 0.02,
     return out, oute, ext, near, left, right
 
 
+def refine_for_curves(grid: np.ndarray, curves: list[tuple[np.ndarray, np.ndarray]], *, tol_V: float = 5e-4,
+                      min_step: float = 0.004, max_points: int = 120) -> np.ndarray:
+    """Insert SOC points into *grid* until every dense curve ``(soc, value)`` is followed by
+    linear interpolation on the grid within *tol_V* (greedy: the worst point first), keeping
+    points at least *min_step* apart and the grid at most *max_points* long."""
+    g = np.unique(np.asarray(grid, float))
+    # each curve's ends are table points (its values hold only between them)
+    ends = np.array([x for c, _ in curves for x in (float(c.min()), float(c.max()))])
+    ends = np.round(ends[np.array([np.min(np.abs(g - x)) >= 1e-3 for x in ends], bool)], 4) if ends.size else ends
+    g = np.unique(np.concatenate((g, ends)))
+    for _ in range(max_points):
+        if g.size >= max_points:
+            break
+        worst, at = 0.0, None
+        for s, v in curves:
+            inside = (s > g[0]) & (s < g[-1])
+            if inside.sum() < 3:
+                continue
+            gi = g[(g >= s.min()) & (g <= s.max())]
+            gi = np.unique(np.concatenate(([s.min(), s.max()], gi)))
+            err = np.abs(np.interp(s, gi, np.interp(gi, s, v)) - v)
+            err[~inside] = 0.0
+            j = int(np.argmax(err))
+            if err[j] > worst and np.min(np.abs(g - s[j])) >= min_step:
+                worst, at = float(err[j]), float(s[j])
+        if at is None or worst <= tol_V:
+            break
+        g = np.unique(np.append(g, round(at, 4)))
+    return g
+
+
 def table_grid(tests: list[TestAnalysis], soc_grid: Sequence[float] | str | None) -> np.ndarray:
     """SOC grid (fractions) of the tables from the user's *soc_grid* (see :func:`characterise`).
 
@@ -97,17 +128,17 @@ def table_grid(tests: list[TestAnalysis], soc_grid: Sequence[float] | str | None
     steep ends of the OCV are not clamped by every table user.
     """
     if soc_grid is None:
-        # the default grid, plus the measured OCV points beyond it and the OCV limits
-        # (SOC 0 / 1) where SOC was anchored there: the steep ends of the OCV curve
-        # would otherwise be clamped by every table user
-        extra = []
+        # the default grid, plus the SOC of every measured OCV point (so that the table, and
+        # every model built from it, passes through each relaxed rest exactly instead of
+        # interpolating across it) and the OCV limits (SOC 0 / 1) where SOC was anchored there:
+        # the steep ends of the OCV curve would otherwise be clamped by every table user
+        extra, measured = [], []
         for t in tests:
             if t.ocv_points is not None and len(t.ocv_points):
                 s = t.ocv_points["soc"].to_numpy(float)
                 s = s[np.isfinite(s)]
                 if s.size:
-                    extra += [x for x in (s.min(), s.max()) if (x < DEFAULT_SOC_GRID[0] - 0.01 or
-                                                               x > DEFAULT_SOC_GRID[-1] + 0.01) and 0 < x < 1]
+                    measured += [x for x in s if 0 <= x <= 1]
                     # a rest at (or just beyond) an end of the SOC scale: the table reaches that end
                     if s.min() <= 0.02:
                         extra.append(0.0)
@@ -124,9 +155,15 @@ def table_grid(tests: list[TestAnalysis], soc_grid: Sequence[float] | str | None
                     extra += [s_cut, 0.5 * (s_cut + DEFAULT_SOC_GRID[0])]
             if t.ocv_at_1_V is not None:
                 extra.append(1.0)
-        g = np.unique(np.round(np.concatenate([DEFAULT_SOC_GRID, np.round(np.asarray(extra, float) / 0.005) * 0.005]), 4))
-        keep = np.concatenate([[True], np.diff(g) > 0.004])
-        return g[keep]
+        fixed = np.unique(np.round(np.concatenate([np.round(np.asarray(extra, float) / 0.005) * 0.005,
+                                                   np.asarray(measured, float)]), 4))
+        fixed = fixed[np.concatenate([[True], np.diff(fixed) > 1e-3])] if fixed.size else fixed
+        base = DEFAULT_SOC_GRID[[not np.any(np.abs(fixed - g) < 0.004) for g in DEFAULT_SOC_GRID]]
+        g = np.unique(np.concatenate([base, fixed]))
+        # the OCV between the rests as the pulse-set fits found it (the IR-corrected loaded
+        # curve of each CC move): points where a linear table would miss it by > 0.5 mV
+        curves = [(c["soc"], c["ocv_V"]) for t in tests for c in getattr(t, "set_ocv_curves", [])]
+        return refine_for_curves(g, curves) if curves else g
     if isinstance(soc_grid, str):
         if soc_grid != "measured":
             raise DataError(f"soc_grid must be a list of SOC fractions or 'measured' (got {soc_grid!r})")

@@ -138,7 +138,7 @@ def analyse_soc(test: TestAnalysis, capacity_Ah: float, eta: float, *, partial: 
 
 
 def analyse_soc_dependent(test: TestAnalysis, *, n_rc: int, partial: bool, spectrum_threshold: float,
-                          step: Callable[[str], None] = _no_step) -> TestAnalysis:
+                          step: Callable[[str], None] = _no_step, capacity_Ah: float | None = None) -> TestAnalysis:
     """Stage 2c, in place: everything else that depends on SOC: R0, RC (lmfit, with the
     1-RC refits of short rests), ARX, spectra.  *step(name)* is called after each
     (``"R0"``, ``"RC fits"``, ``"spectra"``)."""
@@ -151,6 +151,13 @@ def analyse_soc_dependent(test: TestAnalysis, *, n_rc: int, partial: bool, spect
         test.rc_fits, test.rc_fit_objects = fitted
     if test.rc_fits is not None and n_rc >= 2:
         test.fast_fits = rc_fit.fast_pair_fits(df, steps, test.rc_fits, n_rc)
+    if test.ocv_points is not None and len(test.ocv_points):
+        from . import pulse_sets
+        sets = _stage(test, "RC fits (pulse sets)", True, pulse_sets.fit_pulse_sets, df, steps, s,
+                      test.ocv_points, n_rc=n_rc, capacity_Ah=capacity_Ah, r0_points=test.r0_points)
+        if sets is not None:
+            test.set_fits, test.set_fit_objects = sets
+            test.set_ocv_curves = pulse_sets.set_ocv_curves(df, steps, s, test.ocv_points, test.set_fit_objects)
     test.arx_fits = _stage(test, "RC fits (ARX)", True, arx.fit_all, df, steps, s, n_rc=n_rc)
     step("RC fits")
     v = df["voltage_volt"].to_numpy(dtype=float)
@@ -361,7 +368,7 @@ def characterise(paths: Sequence | str | Path | pd.DataFrame, *, capacity_Ah: fl
     for t in tests:
         if t.steps is not None and t.soc is not None:
             analyse_soc_dependent(t, n_rc=n_rc, partial=partial, spectrum_threshold=spectrum_threshold,
-                                  step=track.step_for(t))
+                                  step=track.step_for(t), capacity_Ah=cap)
     # ---- 3: tables
     grid = table_grid(tests, soc_grid)
     for t in tests:

@@ -115,11 +115,16 @@ def gap_mask(time_s: np.ndarray, *, gap_factor: float = 20.0, gap_min_s: float =
     return dt > max(gap_min_s, gap_factor * med)
 
 
-def interval_charge_Ah(df: pd.DataFrame, *, gap_factor: float = 20.0,
-                       gap_min_s: float = 30.0) -> tuple[np.ndarray, np.ndarray, str]:
+def interval_charge_Ah(df: pd.DataFrame, *, gap_factor: float = 20.0, gap_min_s: float = 30.0,
+                       step_starts: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, str]:
     """Charge moved in each sampling interval (Ah, signed, + = charge).
 
-    Ordinary intervals are integrated with the trapezoidal rule.  A *charge
+    Ordinary intervals are integrated with the trapezoidal rule.  With
+    *step_starts* (first row of each step), the interval that ends at a step's
+    first row carries that step's current: cyclers log the last sample of a
+    step at its end, so the new current flows from there (a rest logged every
+    60 s after a CC step starts right after the last loaded sample; the
+    trapezoid would count half a minute of load current it never carried).  A *charge
     gap* is a long interval (see :func:`gap_mask`) across which a capacity
     counter of the record moved by clearly more than the trapezoid of the logged
     current says (by > 5 % and > 3 counter resolutions): data are missing
@@ -148,6 +153,10 @@ def interval_charge_Ah(df: pd.DataFrame, *, gap_factor: float = 20.0,
     i = np.where(np.isfinite(i), i, 0.0)
     dt = np.diff(t)
     dq = 0.5 * (i[1:] + i[:-1]) * dt / 3600.0
+    if step_starts is not None:
+        st = np.asarray(step_starts, int)
+        st = st[(st >= 1) & (st < i.size)]
+        dq[st - 1] = i[st] * dt[st - 1] / 3600.0
     long_dt = gap_mask(t, gap_factor=gap_factor, gap_min_s=gap_min_s)
     none = np.zeros(len(dq), dtype=bool)
     if not long_dt.any():

@@ -64,11 +64,14 @@ class CapacityEstimate:
     full_discharges_Ah: list[float] = field(default_factory=list)
 
 
-def cumulative_charge_Ah(df: pd.DataFrame, *, coulombic_efficiency: float = 1.0) -> np.ndarray:
+def cumulative_charge_Ah(df: pd.DataFrame, *, coulombic_efficiency: float = 1.0,
+                         steps: pd.DataFrame | None = None) -> np.ndarray:
     """Counted charge from the first row (Ah, + = charge), one value per row,
     with eta applied to charging intervals and gaps bridged by the capacity
-    counter."""
-    dq, _gaps, _src = interval_charge_Ah(df)
+    counter; with the step table *steps*, the interval into each step carries
+    that step's current (:func:`cyclerkit.characterisation.segment.interval_charge_Ah`)."""
+    starts = steps["start_row"].to_numpy(int) if steps is not None else None
+    dq, _gaps, _src = interval_charge_Ah(df, step_starts=starts)
     if coulombic_efficiency != 1.0:
         dq = np.where(dq > 0, coulombic_efficiency * dq, dq)
     return np.concatenate(([0.0], np.cumsum(dq)))
@@ -158,7 +161,7 @@ def estimate_capacity(df: pd.DataFrame, steps: pd.DataFrame | None = None, *,
         steps = segment_steps(df)
     v = df["voltage_volt"].to_numpy(dtype=float)
     v_min, v_max = float(np.nanmin(v)), float(np.nanmax(v))
-    q = cumulative_charge_Ah(df)
+    q = cumulative_charge_Ah(df, steps=steps)
     full = _full_charge_rows(steps, v_max)
     empty = _empty_rows(steps, v_min, df)
     notes: list[str] = []
@@ -274,11 +277,11 @@ def soc_trace(df: pd.DataFrame, capacity_Ah: float, *, coulombic_efficiency: flo
     """
     if not np.isfinite(capacity_Ah) or capacity_Ah <= 0:
         raise DataError(f"capacity_Ah must be a positive number of Ah, got {capacity_Ah!r}")
-    q = cumulative_charge_Ah(df, coulombic_efficiency=coulombic_efficiency)
+    if steps is None and not (isinstance(anchor, (int, float, np.floating)) and not isinstance(anchor, bool)):
+        steps = segment_steps(df)
+    q = cumulative_charge_Ah(df, coulombic_efficiency=coulombic_efficiency, steps=steps)
     if isinstance(anchor, (int, float, np.floating)) and not isinstance(anchor, bool):
         return float(anchor) + q / capacity_Ah
-    if steps is None:
-        steps = segment_steps(df)
     v = df["voltage_volt"].to_numpy(dtype=float)
     if anchor == "full":
         rows = _full_charge_rows(steps, float(np.nanmax(v)))

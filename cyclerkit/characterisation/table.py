@@ -33,9 +33,10 @@ import pandas as pd
 
 from . import spectrum as _spectrum
 from ..errors import DataError
-from .analysis import TestAnalysis, rc_columns
+from .analysis import TestAnalysis
 from .grid import points_to_grid
 from .pseudo_ocv import loaded_pseudo_ocv
+from .rc_table import rc_pair_columns
 
 
 def build_table(test: TestAnalysis, grid: np.ndarray, n_rc: int, *,
@@ -75,8 +76,12 @@ def _table_pass(test: TestAnalysis, grid: np.ndarray, n_rc: int, *, max_extrapol
     """One pass of :func:`build_table`; *model_tab* (R0 / RC by SOC) gives the loaded-curve over-potential."""
     out = pd.DataFrame({"soc": grid})
     extrapolated = _ocv_columns(out, test, grid, max_extrapolation, model_tab)
+    rc = pd.DataFrame({"soc": grid})
+    ext_rc = rc_pair_columns(rc, test, grid, n_rc, max_extrapolation)
     extrapolated |= _r0_columns(out, test, grid, max_extrapolation)
-    extrapolated |= _rc_pair_columns(out, test, grid, n_rc, max_extrapolation)
+    for c in rc.columns[1:]:
+        out[c] = rc[c].to_numpy()
+    extrapolated |= ext_rc
     _bandwidth_columns(out, test, grid, n_rc, max_extrapolation, threshold)
     out["extrapolated"] = extrapolated
     out.insert(0, "temperature_C", test.temperature_C)
@@ -100,7 +105,8 @@ def _ocv_columns(out: pd.DataFrame, test: TestAnalysis, grid: np.ndarray, max_ex
         return ext
     chg, dch, ext = _branch_curves(test, pts, grid, max_extrapolation)
     out["ocv_from_loaded_curve"] = False
-    _fill_knees_from_loaded_curve(out, test, pts, grid, chg, dch, model_tab)
+    covered = _fill_from_pulse_sets(out, test, grid, chg, dch)
+    _fill_knees_from_loaded_curve(out, test, pts, grid, chg, dch, model_tab, skip=covered)
     h_at = _measured_hysteresis(pts, grid, chg, dch)
     ext |= _interpolate_to_anchored_ends(test, grid, chg, dch, h_at)
     chg, dch, derived = _derive_missing_branches(pts, grid, chg, dch, h_at)
@@ -148,8 +154,30 @@ def _branch_curves(test: TestAnalysis, pts: pd.DataFrame, grid: np.ndarray, max_
     return br_cols["ocv_charge_V"], br_cols["ocv_discharge_V"], ext
 
 
+def _fill_from_pulse_sets(out: pd.DataFrame, test: TestAnalysis, grid: np.ndarray, chg: np.ndarray,
+                          dch: np.ndarray) -> np.ndarray:
+    """Between the rests of each pulse set, the OCV its fit found (the CC move's loaded voltage
+    corrected by the fitted over-potential, :func:`.rc_pulse_set.set_ocv_curves`), in place;
+    returns the rows set (flagged ``ocv_from_loaded_curve``)."""
+    done = np.zeros(grid.size, bool)
+    # where sets overlap (the record's first and last discharges into the cut-off, whose SOC
+    # the coulomb count places a little apart), the set closed by measured rests wins
+    rank = {"closed": 0, "open_start": 1, "open_end": 2}
+    for c in sorted(getattr(test, "set_ocv_curves", []) or [], key=lambda c: rank.get(c.get("kind"), 3)):
+        s, v = c["soc"], c["ocv_V"]
+        m = (grid >= s.min() - 1e-9) & (grid <= s.max() + 1e-9) & ~done
+        if not m.any():
+            continue
+        col = chg if c["branch"] == "charge" else dch
+        col[m] = np.interp(grid[m], s, v)
+        done |= m
+    out.loc[done, "ocv_from_loaded_curve"] = True
+    return done
+
+
 def _fill_knees_from_loaded_curve(out: pd.DataFrame, test: TestAnalysis, pts: pd.DataFrame, grid: np.ndarray,
-                                  chg: np.ndarray, dch: np.ndarray, model_tab: pd.DataFrame | None) -> None:
+                                  chg: np.ndarray, dch: np.ndarray, model_tab: pd.DataFrame | None,
+                                  skip: np.ndarray | None = None) -> None:
     """Fill the OCV knees next to the ends (in *chg* / *dch*, in place) from the loaded voltage.
 
     The knee between the bottom (top) rest and the rest above (below) it, 10 %
@@ -162,6 +190,9 @@ def _fill_knees_from_loaded_curve(out: pd.DataFrame, test: TestAnalysis, pts: pd
             continue
         ps, pv, s_start = pc
         m = (grid > ps[0] + 1e-9) & (grid < ps[-1] - 1e-9)
+        pv = pv + _knee_offset(test, col is chg, ps, pv)
+        if skip is not None:
+            m &= ~skip
         # near the rest the step started from (the flat side) the rests' PCHIP is as good;
         # blend into the loaded curve over 0.05 SOC towards the knee
         w = np.clip(np.abs(grid[m] - s_start) / 0.05, 0.0, 1.0)
@@ -169,6 +200,22 @@ def _fill_knees_from_loaded_curve(out: pd.DataFrame, test: TestAnalysis, pts: pd
         new_v = np.interp(grid[m], ps, pv)
         col[m] = np.where(np.isfinite(old_v), w * new_v + (1 - w) * old_v, new_v)
         out.loc[m, "ocv_from_loaded_curve"] = True
+
+
+def _knee_offset(test: TestAnalysis, charge: bool, ps: np.ndarray, pv: np.ndarray) -> float:
+    """Shift (V) that joins a loaded-curve knee to a pulse-set OCV curve overlapping its range
+    (the set's own fit of the same data is the firmer one), 0 where none overlaps."""
+    for c in getattr(test, "set_ocv_curves", []) or []:
+        if (c["branch"] == "charge") != charge:
+            continue
+        s, v = c["soc"], c["ocv_V"]
+        lo, hi = max(s.min(), ps.min()), min(s.max(), ps.max())
+        if hi <= lo:
+            continue
+        # at the overlap's end nearest the knee's far end (the cut-off side)
+        at = lo if abs(lo - ps.min()) >= abs(hi - ps.max()) else hi
+        return float(np.interp(at, s, v) - np.interp(at, ps, pv))
+    return 0.0
 
 
 def _measured_hysteresis(pts: pd.DataFrame, grid: np.ndarray, chg: np.ndarray, dch: np.ndarray
@@ -279,7 +326,33 @@ def _r0_columns(out: pd.DataFrame, test: TestAnalysis, grid: np.ndarray, max_ext
                                                      grid, max_extrapolation=max_extrapolation)
     out["r0_stderr_ohm"] = se_all
     out["n_r0"] = n_all
+    out["r0_edges_ohm"] = out["r0_ohm"].to_numpy(float)
+    out["r0_source"] = "edges"
+    _r0_from_pulse_sets(out, test, grid, float(np.median(r0["r0_ohm"])), max_extrapolation)
     return ext | (ext_all & np.isfinite(out["r0_ohm"].to_numpy(float)))
+
+
+def _r0_from_pulse_sets(out: pd.DataFrame, test: TestAnalysis, grid: np.ndarray, r0_edges: float,
+                        max_extrapolation: float) -> None:
+    """Where the table's RC pairs come from the pulse-set fits, R0 comes from them too (one
+    decomposition: the set fit's R0 is what its pairs were fitted with; the edge value also
+    holds the RC response during the first sample's delay).  Only set values within a factor
+    1.5 of the edges' median are used; ``r0_edges_ohm`` keeps the edge value."""
+    sets = getattr(test, "set_fits", None)
+    if getattr(test, "rc_family", "") != "pulse-set fits" or sets is None or "r0_identified" not in sets.columns:
+        return
+    ok = sets["r0_identified"].astype(bool).to_numpy() & \
+        (sets["r0_ohm"].between(r0_edges / 1.5, r0_edges * 1.5)).to_numpy()
+    if ok.sum() < 2:
+        return
+    use = sets[ok]
+    val, se, _, _, _, _ = points_to_grid(use["soc"].to_numpy(float), use["r0_ohm"].to_numpy(float), grid,
+                                         stderr=use["r0_stderr_ohm"].to_numpy(float),
+                                         max_extrapolation=max_extrapolation)
+    have = np.isfinite(val)
+    out.loc[have, "r0_ohm"] = val[have]
+    out.loc[have, "r0_stderr_ohm"] = se[have]
+    out.loc[have, "r0_source"] = "pulse-set fits"
 
 
 def _plausible_r0_edges(test: TestAnalysis, r0: pd.DataFrame) -> pd.DataFrame:
@@ -297,104 +370,6 @@ def _plausible_r0_edges(test: TestAnalysis, r0: pd.DataFrame) -> pd.DataFrame:
         test.flags.append(f"{test.label}: {n_all - len(r0)} of {n_all} R0 edges left out (non-positive, "
                           "flagged for a long sample delay, or beyond 3x the median)")
     return r0
-
-
-# ------------------------------------------------------------------------------------- RC pairs
-
-def _rc_pair_columns(out: pd.DataFrame, test: TestAnalysis, grid: np.ndarray, n_rc: int,
-                     max_extrapolation: float) -> np.ndarray:
-    """R, tau, C of each pair, their standard errors, fit RMSE and bound flags into *out*;
-    returns the extrapolated rows."""
-    ext = np.zeros(grid.size, bool)
-    for c in rc_columns(n_rc):
-        out[c] = np.nan
-    for k in range(1, n_rc + 1):
-        out[f"r{k}_stderr_ohm"] = np.nan
-        out[f"tau{k}_stderr_s"] = np.nan
-    out["fit_rmse_mV"] = np.nan
-    out["at_bound"] = ""
-    out["n_rc_fits"] = 0
-    out["n_rc_supported"] = np.nan
-    fits = test.rc_fits
-    out["rc_source"] = ""
-    if fits is None or not len(fits):
-        return ext
-    f = fits[np.isfinite(fits["r1_ohm"].to_numpy(float)) & np.isfinite(fits["tau1_s"].to_numpy(float))]
-    f = f.reset_index(drop=True)
-    ab_sets = [{x for x in str(a or "").split(",") if x} for a in
-               (f["at_bound"] if "at_bound" in f.columns else [""] * len(f))]
-    fully = np.array([not a for a in ab_sets])
-    enough = max(2, len(f) // 4)
-    fast = test.fast_fits
-    if fast is not None and len(fast):
-        fast = fast[(fast["at_bound"].astype(str) == "") & np.isfinite(fast["r1_ohm"].to_numpy(float))]
-    labels: list[set[str]] = [set() for _ in range(grid.size)]
-    sources = []
-    for k in range(1, n_rc + 1):
-        names = {f"r{k}", f"tau{k}"}
-        use, src = _fits_for_pair(k, f, ab_sets, fully, enough, fast)
-        sources.append(f"pair {k}: {src}")
-        s_use = use["soc"].to_numpy(float)
-        for par, sec in ((f"r{k}_ohm", f"r{k}_stderr_ohm"), (f"tau{k}_s", f"tau{k}_stderr_s")):
-            se = use[sec].to_numpy(float) if sec in use.columns else None
-            val, vse, e, n, left, right = points_to_grid(s_use, use[par].to_numpy(float), grid, stderr=se,
-                                                         max_extrapolation=max_extrapolation)
-            out[par] = val
-            out[sec] = vse
-            if par == "r1_ohm":
-                out["n_rc_fits"] = n
-                ext |= e & np.isfinite(val)
-        out[f"c{k}_F"] = out[f"tau{k}_s"] / out[f"r{k}_ohm"]
-        _add_bound_labels(labels, use, s_use, left, right, names)
-    if len(f) > fully.sum():
-        test.flags.append(f"{test.label}: {len(f) - int(fully.sum())} of {len(f)} RC fits had a parameter at a "
-                          f"bound; table RC pairs from: {'; '.join(sources)}")
-    good = f[fully] if fully.sum() >= enough else f
-    s_g = good["soc"].to_numpy(float)
-    if "rmse_mV" in good.columns:
-        out["fit_rmse_mV"] = points_to_grid(s_g, good["rmse_mV"].to_numpy(float), grid,
-                                            max_extrapolation=max_extrapolation)[0]
-    if "n_rc_supported" in f.columns:
-        out["n_rc_supported"] = points_to_grid(f["soc"].to_numpy(float), f["n_rc_supported"].to_numpy(float),
-                                               grid, max_extrapolation=max_extrapolation)[0].round()
-    out["at_bound"] = [",".join(sorted(x)) for x in labels]
-    out["rc_source"] = "; ".join(sources)
-    return ext
-
-
-def _fits_for_pair(k: int, f: pd.DataFrame, ab_sets: list[set[str]], fully: np.ndarray, enough: int,
-                   fast: pd.DataFrame | None) -> tuple[pd.DataFrame, str]:
-    """The fits pair *k* of the table is built from, and how to say so (``rc_source``).
-
-    The fits with no parameter at a bound where there are *enough*; else those
-    that resolved pair k; for pair 1 the 1-RC refits of the short rests; else
-    (flagged) every fit.
-    """
-    names = {f"r{k}", f"tau{k}"}
-    ok_k = np.array([not (names & a) for a in ab_sets])
-    if fully.sum() >= enough:
-        return f[fully], "all"
-    if ok_k.sum() >= 2:
-        return f[ok_k], f"fits resolving pair {k}"
-    if k == 1 and fast is not None and len(fast) >= 2:
-        return fast, "1-RC refits of short rests (tau up to the rest length)"
-    return f, "fits with bounded parameters"
-
-
-def _add_bound_labels(labels: list[set[str]], use: pd.DataFrame, s_use: np.ndarray, left: np.ndarray,
-                      right: np.ndarray, names: set[str]) -> None:
-    """Add to each row's *labels* the bounded parameters (among *names*) of the fits it was built
-    from (the merged points *left* / *right* of :func:`.grid.points_to_grid`)."""
-    ab_use = ["" if "at_bound" not in use.columns else str(x or "") for x in
-              (use["at_bound"] if "at_bound" in use.columns else [""] * len(use))]
-    order = np.argsort(s_use, kind="stable")
-    so = s_use[order]
-    grp = np.concatenate([[0], np.cumsum(np.diff(so) > 0.02)]) if so.size else np.zeros(0, int)
-    ab_sorted = np.asarray(ab_use, dtype=object)[order]
-    for kk in range(len(labels)):
-        for g in {left[kk], right[kk]} - {-1}:
-            for a in ab_sorted[grp == g]:
-                labels[kk] |= {x for x in a.split(",") if x} & names
 
 
 # ------------------------------------------------------------------------------------ bandwidth

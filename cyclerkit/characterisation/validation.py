@@ -49,6 +49,46 @@ def simulation_segments(t: np.ndarray, soc: np.ndarray, gap_s: float = 60.0,
     return [(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:]) if b - a >= 2]
 
 
+def edge_samples(time_s: np.ndarray, current_A: np.ndarray, step_starts: np.ndarray | None
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The current a simulator should see: ``(time, current, original)`` with a sample
+    inserted just after the last sample of every step carrying the next step's current
+    (*original* marks the logged samples).
+
+    :func:`cyclerkit.cell.ecm.simulate` holds each sample's current until the next sample,
+    but a cycler logs the last sample of a step at its end: the next step's current flows
+    from there, even when its first sample comes a minute later (a rest logged every 60 s
+    after a CC step).  The same rule counts the SOC (:func:`.segment.interval_charge_Ah`)
+    and the pulse-set fits (:mod:`.rc_pulse_set`)."""
+    t = np.asarray(time_s, float)
+    i = np.asarray(current_A, float)
+    if step_starts is None or t.size < 2:
+        return t, i, np.ones(t.size, bool)
+    st = np.asarray(step_starts, int)
+    st = st[(st >= 1) & (st < t.size)]
+    st = st[t[st] > t[st - 1]]
+    if not st.size:
+        return t, i, np.ones(t.size, bool)
+    eps = np.minimum(1e-3, 0.01 * (t[st] - t[st - 1]))
+    tt = np.insert(t, st, t[st - 1] + eps)
+    ii = np.insert(i, st, i[st])
+    orig = np.insert(np.ones(t.size, bool), st, False)
+    return tt, ii, orig
+
+
+def simulate_rows(model, time_s: np.ndarray, current_A: np.ndarray, a: int, b: int, steps: pd.DataFrame | None,
+                  **kw) -> np.ndarray:
+    """Voltage (V) of *model* simulated on rows ``[a, b)`` with the step-edge current rule of
+    :func:`edge_samples`; keyword arguments go to :func:`cyclerkit.cell.ecm.simulate`."""
+    from ..cell import ecm
+    starts = steps["start_row"].to_numpy(int) - a if steps is not None else None
+    tt, ii, orig = edge_samples(time_s[a:b], current_A[a:b], starts)
+    if "ambient_C" in kw and np.ndim(kw["ambient_C"]):
+        amb = np.asarray(kw["ambient_C"], float)
+        kw["ambient_C"] = np.interp(tt, time_s[a:b], amb)
+    return ecm.simulate(model, tt, ii, **kw).voltage_V[orig]
+
+
 def validate(result: CharacterisationResult, partial: bool, *,
              on_test: Callable[[TestAnalysis], None] | None = None) -> None:
     """Simulate the fitted model on each test's measured current; fills ``result.model``,
@@ -80,7 +120,6 @@ def validate(result: CharacterisationResult, partial: bool, *,
 
 def _validate_test(result: CharacterisationResult, t: TestAnalysis, model, use_thermal: bool) -> list[dict]:
     """Validation rows of *t* (one per input file); its decimated trace into ``result.validation_traces``."""
-    from ..cell import ecm
     rows = []
     df = t.df
     time = df["test_time_second"].to_numpy(float)
@@ -98,9 +137,8 @@ def _validate_test(result: CharacterisationResult, t: TestAnalysis, model, use_t
         elif Tm is not None and col != "ambient_temperature_celsius" and np.isfinite(Tm[a:b]).any():
             ta = float(np.nanmin(Tm[a:b]))
         t0 = float(Tm[a]) if Tm is not None and np.isfinite(Tm[a]) else ta
-        r = ecm.simulate(model, time[a:b], cur[a:b], soc0=float(t.soc[a]),
-                         temperature0_C=t0, ambient_C=ta, thermal=use_thermal and Tm is not None)
-        sim[a:b] = r.voltage_V
+        sim[a:b] = simulate_rows(model, time, cur, a, b, t.steps, soc0=float(t.soc[a]), temperature0_C=t0,
+                                 ambient_C=ta, thermal=use_thermal and Tm is not None)
     err = (sim - v) * 1e3
     # also over the SOC range the OCV table was measured on (outside it the model extrapolates)
     ps = t.ocv_points["soc"].to_numpy(float) if t.ocv_points is not None and len(t.ocv_points) else None
@@ -113,9 +151,9 @@ def _validate_test(result: CharacterisationResult, t: TestAnalysis, model, use_t
             continue
         ta = t.temperature_C
         t0 = float(Tm[a]) if Tm is not None and np.isfinite(Tm[a]) else ta
-        r = ecm.simulate(model, time[a:b], cur[a:b], soc0=float(t.soc[a]), temperature0_C=t0, ambient_C=ta,
-                         thermal=use_thermal and Tm is not None)
-        pulse_err.append((r.voltage_V - v[a:b]) * 1e3)
+        vs = simulate_rows(model, time, cur, a, b, t.steps, soc0=float(t.soc[a]), temperature0_C=t0, ambient_C=ta,
+                           thermal=use_thermal and Tm is not None)
+        pulse_err.append((vs - v[a:b]) * 1e3)
     pulse_err = np.concatenate(pulse_err) if pulse_err else np.zeros(0)
     pulse_err = pulse_err[np.isfinite(pulse_err)]
     for fi in np.unique(t.file_index):
