@@ -168,7 +168,14 @@ def common_capacity(tests: list[TestAnalysis], capacity_Ah: float | None, t_ref_
         if t.capacity is None:
             flags.append(f"{t.label}: capacity not measurable in this test; "
                          f"{ref.capacity.capacity_Ah:.4g} Ah from the {ref.label} test used")
-    return float(ref.capacity.capacity_Ah), float(ref.capacity.coulombic_efficiency)
+    eta = float(ref.capacity.coulombic_efficiency)
+    measured = [t for t in have if any("full cycle" in n and "from" in n for n in t.capacity.notes)]
+    if ref not in measured and measured:
+        # the efficiency is the cell's: measured in another test, it still counts the charge here
+        eta = float(np.median([t.capacity.coulombic_efficiency for t in measured]))
+        flags.append(f"coulombic efficiency {eta:.4f} from the full cycle(s) of the "
+                     f"{', '.join(t.label for t in measured)} test(s)")
+    return float(ref.capacity.capacity_Ah), eta
 
 
 def anchor_voltage_limits(tests: list[TestAnalysis], cap: float, user_capacity: bool, t_ref_C: float,

@@ -155,9 +155,12 @@ def table_grid(tests: list[TestAnalysis], soc_grid: Sequence[float] | str | None
                     extra += [s_cut, 0.5 * (s_cut + DEFAULT_SOC_GRID[0])]
             if t.ocv_at_1_V is not None:
                 extra.append(1.0)
-        fixed = np.unique(np.round(np.concatenate([np.round(np.asarray(extra, float) / 0.005) * 0.005,
-                                                   np.asarray(measured, float)]), 4))
-        fixed = fixed[np.concatenate([[True], np.diff(fixed) > 1e-3])] if fixed.size else fixed
+        meas = np.unique(np.round(np.asarray(measured, float), 4))
+        meas = meas[np.concatenate([[True], np.diff(meas) > 1e-3])] if meas.size else meas
+        ext = np.unique(np.round(np.asarray(extra, float) / 0.005) * 0.005)
+        # a measured point wins over a nearby end point or extra (the table passes through it)
+        ext = ext[[not np.any(np.abs(meas - x) < 2e-3) for x in ext]] if meas.size else ext
+        fixed = np.unique(np.concatenate([meas, ext]))
         base = DEFAULT_SOC_GRID[[not np.any(np.abs(fixed - g) < 0.004) for g in DEFAULT_SOC_GRID]]
         g = np.unique(np.concatenate([base, fixed]))
         # the OCV between the rests as the pulse-set fits found it (the IR-corrected loaded

@@ -79,16 +79,28 @@ def interval_current(time_s: np.ndarray, current_A: np.ndarray, boundary_rows: n
 
 
 def _changes(time_s: np.ndarray, c: np.ndarray, tol_A: float):
-    """Change times and increments of the interval current *c* (relaxed start: level 0 before)."""
-    lv = np.concatenate(([0.0], c))
+    """Change times and increments of the interval current *c* (relaxed start: level 0 before).
+
+    A varying current (a CV decay, a dynamic profile) is held in steps of 1 % of its span
+    (at most ~100 changes per swing), so the superposition stays cheap."""
+    span = float(np.ptp(np.concatenate(([0.0], c)))) or 1.0
+    q = max(tol_A, 0.01 * span)
+    cq = np.asarray(c, float).copy()
+    # a level is held until the current has moved by more than q from it (noise on a CV decay
+    # would otherwise make a change at every sample)
+    d_all = np.abs(np.diff(cq))
+    if (d_all > tol_A).sum() > 50:
+        level = cq[0]
+        for n in range(1, cq.size):
+            if abs(cq[n] - level) > q or abs(cq[n] - cq[n - 1]) > 0.1 * span:
+                level = cq[n]
+            cq[n] = level
+    lv = np.concatenate(([0.0], cq))
     d = np.diff(lv)
-    idx = np.flatnonzero(np.abs(d) > tol_A)
+    idx = np.flatnonzero(np.abs(d) > 1e-12 * span)
     if not idx.size:
         return np.zeros(0), np.zeros(0)
-    # a slowly varying current (CV, dynamic): merge sub-tolerance drifts into the next change
-    levels = lv[idx + 1]
-    prev = np.concatenate(([0.0], levels[:-1]))
-    return time_s[idx].astype(float), levels - prev
+    return time_s[idx].astype(float), d[idx]
 
 
 def rc_basis(t_eval: np.ndarray, t_change: np.ndarray, d_current: np.ndarray, tau_s: float,
@@ -246,7 +258,6 @@ def fit_pulse_set(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarr
     r0_fixed_ohm : float, optional
         R0 held at this value (ohm).
     """
-    from scipy.optimize import lsq_linear
     if n_rc not in (1, 2, 3):
         raise DataError(f"n_rc must be 1, 2 or 3, got {n_rc!r}")
     t = np.asarray(time_s, float) - float(time_s[0])
@@ -273,7 +284,9 @@ def fit_pulse_set(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarr
     rfix = list(r_fixed_ohm) if r_fixed_ohm is not None else [None] * n_rc
     free_t = [k for k in range(n_rc) if tfix[k] is None]
     free_r = [k for k in range(n_rc) if rfix[k] is None]
-    idx = _decimate(t, t_ch, per_segment, uniform)
+    edges_t = t[np.asarray([] if boundary_rows is None else boundary_rows, int).clip(1, t.size - 1) - 1] \
+        if boundary_rows is not None and len(boundary_rows) else t_ch
+    idx = _decimate(t, np.unique(np.concatenate((edges_t, t_ch[np.abs(d_i) > 0.1 * span]))), per_segment, uniform)
     te, ve, oe, ie = t[idx], v[idx], ocv[idx], i[idx]
     lag = change_lag(te, t_ch)
     y0 = ve - oe
@@ -324,11 +337,21 @@ def fit_pulse_set(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarr
         except np.linalg.LinAlgError:
             coef = np.full(sc.size, -1.0)
         A = np.column_stack((F, Phi))
-        if np.any(coef[lb == 0] < 0):
-            M = np.vstack((A, P))
-            yy = np.concatenate((y, np.zeros(P.shape[0])))
-            scale = np.maximum(np.sqrt(np.mean(M ** 2, axis=0)), 1e-300)
-            coef = lsq_linear(M / scale, yy, bounds=(lb * scale, np.full(lb.size, np.inf)), method="bvls").x / scale
+        # non-negative resistances: a few active-set passes on the normal equations (clamp the
+        # negative ones at zero, solve for the rest)
+        act = np.ones(sc.size, bool)
+        for _ in range(sc.size):
+            neg = act & (lb == 0) & (coef < 0)
+            if not neg.any():
+                break
+            act &= ~neg
+            coef = np.zeros(sc.size)
+            Ga = G[np.ix_(act, act)] / np.outer(sc[act], sc[act])
+            try:
+                coef[act] = np.linalg.solve(Ga + 1e-12 * np.eye(act.sum()), g[act] / sc[act]) / sc[act]
+            except np.linalg.LinAlgError:
+                break
+        coef = np.where((lb == 0) & (coef < 0), 0.0, coef)
         rss = float(y @ y) - 2 * float(coef @ g) + float(coef @ G @ coef)
         return coef, rss, A, y
 

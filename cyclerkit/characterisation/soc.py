@@ -95,7 +95,10 @@ def _empty_rows(steps: pd.DataFrame, v_min: float, df: pd.DataFrame | None = Non
     a discharge also ends at its lowest voltage, but on a flat slope, and
     calling that 0 % SOC would shift every SOC silently."""
     kinds = steps["kind"].to_numpy().astype(str)
-    dis = np.isin(kinds, ["cc_discharge", "cv_discharge"]) & \
+    # a short discharge into the cut-off counts when a long rest follows it (the record's
+    # first discharge to empty); an HPPC pulse that hits the limit is followed by a short rest
+    nxt_long = np.append((kinds[1:] == "rest") & (steps["duration_s"].to_numpy(float)[1:] >= 600.0), False)
+    dis = (np.isin(kinds, ["cc_discharge", "cv_discharge"]) | ((kinds == "pulse_discharge") & nxt_long)) & \
         (steps["v_end_V"].to_numpy() <= v_min + LIMIT_TOL_V)
     rows = steps["stop_row"].to_numpy()[dis] - 1
     if df is None or not len(rows):
@@ -187,6 +190,16 @@ def estimate_capacity(df: pd.DataFrame, steps: pd.DataFrame | None = None, *,
             q_out = float(-seg_dq[seg_dq < 0].sum())
             if q_in > 0:
                 etas.append((q[f] - q[e]) / (q_in - q_out) if q_in - q_out > 0 else np.nan)
+    # the other order: a charge from the cut-off to full, then the full discharge back to it
+    for f, e in pairs:
+        before = empty[empty < f]
+        if len(before) and not np.any((full > before[-1]) & (full < f)):
+            e0 = int(before[-1])
+            seg_dq = np.diff(q[e0:f + 1])
+            q_in = float(seg_dq[seg_dq > 0].sum())
+            q_out = float(-seg_dq[seg_dq < 0].sum())
+            if q_in - q_out > 0:
+                etas.append((q[f] - q[e]) / (q_in - q_out))
     etas = [x for x in etas if np.isfinite(x) and 0.8 < x <= 1.05]
     if etas:
         eta = float(np.median(etas))

@@ -4,10 +4,13 @@
 of columns at a time:
 
 * **OCV** (:func:`_ocv_columns`): both branches from the rests (PCHIP,
-  :func:`.ocv.ocv_table`, never extrapolated silently), the knees next to the
-  ends from the IR-corrected loaded voltage (:mod:`.pseudo_ocv`, flagged
-  ``ocv_from_loaded_curve``), SOC 0 / 1 at the voltage limits where the SOC
-  was anchored there, a branch not measured at a SOC derived from the other
+  :func:`.ocv.ocv_table`, never extrapolated silently), between the rests of
+  each pulse set the OCV its fit found, elsewhere the knees next to the ends
+  from the IR-corrected loaded voltage (:mod:`.pseudo_ocv`); both flagged
+  ``ocv_from_loaded_curve``.  Nothing beyond the measured rests and loaded
+  curves: the voltage limits are not written at SOC 0 / 1 (the nearest
+  measured value is held within ``max_extrapolation``, flagged
+  ``extrapolated``); a branch not measured at a SOC is derived from the other
   with the nearest measured hysteresis (``ocv_branch_derived``);
 * **R0** (:func:`_r0_columns`): charge / discharge edges and their mean,
   implausible edges left out (flagged);
@@ -108,7 +111,6 @@ def _ocv_columns(out: pd.DataFrame, test: TestAnalysis, grid: np.ndarray, max_ex
     covered = _fill_from_pulse_sets(out, test, grid, chg, dch)
     _fill_knees_from_loaded_curve(out, test, pts, grid, chg, dch, model_tab, skip=covered)
     h_at = _measured_hysteresis(pts, grid, chg, dch)
-    ext |= _interpolate_to_anchored_ends(test, grid, chg, dch, h_at)
     chg, dch, derived = _derive_missing_branches(pts, grid, chg, dch, h_at)
     out["ocv_charge_V"], out["ocv_discharge_V"] = chg, dch
     # the mean of the two curves (a derived branch carries the nearest measured hysteresis,
@@ -234,35 +236,6 @@ def _measured_hysteresis(pts: pd.DataFrame, grid: np.ndarray, chg: np.ndarray, d
             return 0.0
         return float(np.interp(sv, grid[both], hyst[both]))
     return h_at
-
-
-def _interpolate_to_anchored_ends(test: TestAnalysis, grid: np.ndarray, chg: np.ndarray, dch: np.ndarray,
-                                  h_at: Callable[[float], float]) -> np.ndarray:
-    """Put the branches at the voltage limits at SOC 0 / 1 (in place) where the SOC was anchored there.
-
-    SOC 0 / 1 are, by the voltage-limit anchoring, where the (mean) OCV equals
-    the limits; between such an end and the nearest measured point of a branch
-    (<= 0.15 SOC) the branch is interpolated.  Returns the rows set (flagged extrapolated).
-    """
-    ext = np.zeros(grid.size, bool)
-    measured_c, measured_d = np.isfinite(chg), np.isfinite(dch)
-    for s_end, v_end in ((0.0, test.ocv_at_0_V), (1.0, test.ocv_at_1_V)):
-        k = np.nonzero(np.abs(grid - s_end) < 1e-9)[0]
-        if v_end is None or not k.size:
-            continue
-        k = int(k[0])
-        h = h_at(s_end)
-        for col, sgn, meas in ((chg, +1, measured_c), (dch, -1, measured_d)):
-            col[k] = v_end + sgn * h / 2
-            if meas.any():
-                j = np.nonzero(meas)[0]
-                near = j[np.argmin(np.abs(grid[j] - s_end))]
-                if abs(grid[near] - s_end) <= 0.15:
-                    lo, hi = sorted((k, near))
-                    mid = np.arange(lo + 1, hi)
-                    col[mid] = np.interp(grid[mid], [grid[lo], grid[hi]], [col[lo], col[hi]])
-        ext[k] = True
-    return ext
 
 
 def _derive_missing_branches(pts: pd.DataFrame, grid: np.ndarray, chg: np.ndarray, dch: np.ndarray,

@@ -142,8 +142,9 @@ def _validate_test(result: CharacterisationResult, t: TestAnalysis, model, use_t
     err = (sim - v) * 1e3
     # also over the SOC range the OCV table was measured on (outside it the model extrapolates)
     ps = t.ocv_points["soc"].to_numpy(float) if t.ocv_points is not None and len(t.ocv_points) else None
-    lo = 0.0 if t.ocv_at_0_V is not None else (np.nanmin(ps) if ps is not None else -np.inf)
-    hi = 1.0 if t.ocv_at_1_V is not None else (np.nanmax(ps) if ps is not None else np.inf)
+    # the SOC range of the measured (relaxed) rests: beyond it the model holds the last OCV
+    lo = np.nanmin(ps) if ps is not None else -np.inf
+    hi = np.nanmax(ps) if ps is not None else np.inf
     in_range = (t.soc >= lo - 1e-6) & (t.soc <= hi + 1e-6)
     pulse_err = []
     for a, b in pulse_sets(t.steps):
