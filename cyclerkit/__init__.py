@@ -26,11 +26,13 @@ _LAZY = {
     "RecordMetadata": "cyclerkit.schema",
     "characterise": "cyclerkit.characterisation.pipeline",
     "CharacterisationResult": "cyclerkit.characterisation.result",
-    "CellModel": "cyclerkit.cell.ecm",
+    "CellModel": "cyclerkit.cell.model",
     "load_cycle": "cyclerkit.vehicle.drivecycles",
-    "load_vehicle": "cyclerkit.vehicle.drive",
+    "load_vehicle": "cyclerkit.vehicle.config",
     "simulate_drive": "cyclerkit.vehicle.drive",
     "procedure_from_profile": "cyclerkit.vehicle.procedure",
+    "cycles": "cyclerkit.characterisation.cycles",
+    "batch": "cyclerkit.archive.run",
 }
 
 __all__ = ["__version__", "CyclerkitError", "ParseError", "UnknownFormatError", "DataError", "ConfigError",

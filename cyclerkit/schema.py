@@ -13,10 +13,12 @@ import dataclasses
 import datetime as _dt
 import json
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-import pandas as pd
+
+if TYPE_CHECKING:  # pandas is imported by whoever makes a frame, not by the schema
+    import pandas as pd
 
 #: Required columns: every reader produces them.
 REQUIRED = ("test_time_second", "voltage_volt", "current_ampere")
@@ -61,6 +63,37 @@ COLUMNS: dict[str, str] = {
     "frequency_hertz": "float64",
     "real_impedance_ohm": "float64",
     "imaginary_impedance_ohm": "float64",
+    # the rest of BDF's optional columns (ontology 1.3), so a BDF file keeps them
+    "step_record_index": "int64",
+    "temperature_t5_celsius": "float64",
+    "net_energy_wh": "float64",
+    "cumulative_capacity_ah": "float64",
+    "cumulative_energy_wh": "float64",
+    "step_net_energy_wh": "float64",
+    "step_charging_energy_wh": "float64",
+    "step_discharging_energy_wh": "float64",
+    "cycle_charging_capacity_ah": "float64",
+    "cycle_discharging_capacity_ah": "float64",
+    "cycle_charging_energy_wh": "float64",
+    "cycle_discharging_energy_wh": "float64",
+    "cycle_net_capacity_ah": "float64",
+    "cycle_net_energy_wh": "float64",
+    "cycle_cumulative_capacity_ah": "float64",
+    "cycle_cumulative_energy_wh": "float64",
+    "absolute_impedance_ohm": "float64",
+    "phase_degree": "float64",
+    "ambient_pressure_pa": "float64",
+    "applied_pressure_pa": "float64",
+    "surface_pressure_pa": "float64",
+}
+
+#: Deprecated or older BDF names still found in files -> current machine name
+#: (BDF CHANGELOG 0.2.0; the shipped Landt reference still has ``step_index``,
+#: which holds program step numbers).
+BDF_SYNONYMS: dict[str, str] = {
+    "step_index": "step_id",
+    "step_capacity_ah": "step_cumulative_capacity_ah",
+    "step_energy_wh": "step_cumulative_energy_wh",
 }
 
 #: Preferred BDF labels ("Quantity / unit") for the machine names above.
@@ -102,6 +135,27 @@ PREFERRED_LABELS: dict[str, str] = {
     "frequency_hertz": "Frequency / Hz",
     "real_impedance_ohm": "Real Impedance / ohm",
     "imaginary_impedance_ohm": "Imaginary Impedance / ohm",
+    "step_record_index": "Step Record Index / 1",
+    "temperature_t5_celsius": "Temperature T5 / degC",
+    "net_energy_wh": "Net Energy / Wh",
+    "cumulative_capacity_ah": "Cumulative Capacity / Ah",
+    "cumulative_energy_wh": "Cumulative Energy / Wh",
+    "step_net_energy_wh": "Step Net Energy / Wh",
+    "step_charging_energy_wh": "Step Charging Energy / Wh",
+    "step_discharging_energy_wh": "Step Discharging Energy / Wh",
+    "cycle_charging_capacity_ah": "Cycle Charging Capacity / Ah",
+    "cycle_discharging_capacity_ah": "Cycle Discharging Capacity / Ah",
+    "cycle_charging_energy_wh": "Cycle Charging Energy / Wh",
+    "cycle_discharging_energy_wh": "Cycle Discharging Energy / Wh",
+    "cycle_net_capacity_ah": "Cycle Net Capacity / Ah",
+    "cycle_net_energy_wh": "Cycle Net Energy / Wh",
+    "cycle_cumulative_capacity_ah": "Cycle Cumulative Capacity / Ah",
+    "cycle_cumulative_energy_wh": "Cycle Cumulative Energy / Wh",
+    "absolute_impedance_ohm": "Absolute Impedance / ohm",
+    "phase_degree": "Phase / deg",
+    "ambient_pressure_pa": "Ambient Pressure / Pa",
+    "applied_pressure_pa": "Applied Pressure / Pa",
+    "surface_pressure_pa": "Surface Pressure / Pa",
 }
 
 #: Canonical step types (BDF "Common values" plus cyclerkit's).
@@ -197,7 +251,7 @@ def _jsonable(v: Any) -> Any:
     return str(v)
 
 
-def canonical_order(df: pd.DataFrame) -> pd.DataFrame:
+def canonical_order(df: "pd.DataFrame") -> "pd.DataFrame":
     """Return *df* with canonical columns first (in :data:`COLUMNS` order),
     cast to their canonical dtypes; unknown columns are kept after them."""
     cols = [c for c in COLUMNS if c in df.columns] + [c for c in df.columns if c not in COLUMNS]
@@ -213,12 +267,12 @@ def canonical_order(df: pd.DataFrame) -> pd.DataFrame:
     return out.reset_index(drop=True)
 
 
-def frame_from_arrays(arrays: dict[str, Any]) -> pd.DataFrame:
-    """Canonical DataFrame from column arrays without copying them.
+def table_from_arrays(arrays: dict[str, Any]):
+    """Canonical Arrow table from column arrays, without copying numeric ones.
 
-    Canonical columns come first in :data:`COLUMNS` order.  Numeric arrays are
-    wrapped zero-copy; building through Arrow with ``split_blocks`` avoids the
-    block consolidation (a full copy) of ``pandas.DataFrame(dict)``.
+    Canonical columns come first in :data:`COLUMNS` order, cast to their
+    canonical dtypes; categoricals (pandas or Arrow dictionaries) stay
+    dictionary-encoded.
     """
     import pyarrow as pa
     order = [c for c in COLUMNS if c in arrays] + [c for c in arrays if c not in COLUMNS]
@@ -226,7 +280,7 @@ def frame_from_arrays(arrays: dict[str, Any]) -> pd.DataFrame:
     for name in order:
         v = arrays[name]
         want = COLUMNS.get(name)
-        if isinstance(v, pd.Categorical):
+        if hasattr(v, "codes") and hasattr(v, "categories"):  # a pandas Categorical
             v = pa.DictionaryArray.from_arrays(pa.array(v.codes, mask=v.codes < 0),
                                                pa.array(np.asarray(v.categories, dtype=object), type=pa.string()))
         elif isinstance(v, (pa.Array, pa.ChunkedArray)):
@@ -237,8 +291,17 @@ def frame_from_arrays(arrays: dict[str, Any]) -> pd.DataFrame:
                 v = v.astype(want)
             v = pa.array(v)
         cols[name] = v
-    table = pa.table(cols)
-    return table.to_pandas(split_blocks=True, self_destruct=True)
+    return pa.table(cols)
+
+
+def frame_from_arrays(arrays: dict[str, Any]) -> "pd.DataFrame":
+    """Canonical DataFrame from column arrays without copying them.
+
+    Built through Arrow (:func:`table_from_arrays`) with ``split_blocks``,
+    which avoids the block consolidation (a full copy) of
+    ``pandas.DataFrame(dict)``.
+    """
+    return table_from_arrays(arrays).to_pandas(split_blocks=True, self_destruct=True)
 
 
 def step_count_from(key: np.ndarray) -> np.ndarray:

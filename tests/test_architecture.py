@@ -3,7 +3,7 @@ imports (top level, inside functions and under ``TYPE_CHECKING`` alike) and
 fails on an import cycle or on a wing importing a wing above it.
 
     ground floor (errors, _io, schema)  <  parsers, cell  <  characterisation, vehicle
-    <  schedules, batch  <  reports  <  commands  <  cli
+    <  schedules, archive  <  reports  <  commands  <  cli
 """
 from __future__ import annotations
 
@@ -16,10 +16,10 @@ PKG = Path(__file__).resolve().parents[1] / "cyclerkit"
 
 #: wing -> rank; a module may import its own wing or a wing of lower rank only.
 RANK = {
-    "errors": 0, "_io": 0, "schema": 0, "_log": 0, "_progress": 0,
+    "ground": 0,
     "parsers": 1, "cell": 1,
     "characterisation": 2, "vehicle": 2,
-    "schedules": 3, "batch": 3,
+    "schedules": 3, "archive": 3,
     "reports": 4,
     "commands": 5,
     "cli": 6, "__main__": 7,
@@ -63,9 +63,13 @@ def _imports(name: str, path: Path, known: set[str]) -> set[str]:
     return {m for m in out if m in known and m != name}
 
 
+GROUND = {"errors", "_io", "schema", "_log", "_progress"}
+
+
 def _wing(mod: str) -> str:
     parts = mod.split(".")
-    return parts[1] if len(parts) > 1 else "__init__"
+    w = parts[1] if len(parts) > 1 else "__init__"
+    return "ground" if w in GROUND else w
 
 
 @pytest.fixture(scope="module")
@@ -77,6 +81,8 @@ def graph() -> dict[str, set[str]]:
 
 def test_every_wing_has_a_rank(graph):
     missing = sorted({_wing(m) for m in graph} - set(RANK) - {"__init__", "data"})
+    assert {"parsers", "cell", "characterisation", "vehicle", "schedules", "reports", "commands"} <= set(
+        _wing(m) for m in graph)
     assert not missing, f"wings without a place in the layout: {missing} (add them to RANK)"
 
 
@@ -142,4 +148,4 @@ def test_modules_stay_small():
 def test_graph_sees_known_edges(graph):
     # the checker itself must see imports, or the tests above pass vacuously
     assert "cyclerkit.errors" in graph["cyclerkit.parsers"]
-    assert "cyclerkit.cell.ecm" in graph["cyclerkit.cell"]
+    assert "cyclerkit.cell.model" in graph["cyclerkit.cell"]

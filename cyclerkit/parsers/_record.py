@@ -13,14 +13,15 @@ from typing import Callable
 from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
 
 import numpy as np
-import pandas as pd
 import pyarrow as pa
 import pyarrow.compute as pc
 
 from ..errors import ParseError
-from ..schema import RecordMetadata, frame_from_arrays, step_count_from
+from ..schema import RecordMetadata, frame_from_arrays, step_count_from, table_from_arrays
 from . import _units
-from ._layout import Column, Layout, StateSign
+from ._layout import Column, Layout
+from ._sanity import check_values
+from ._sign import apply_sign, encode_text, step_type_from_states
 
 #: Canonical targets whose values are plain numbers converted by quantity.
 _NUMERIC_KINDS = {"float", "int"}
@@ -30,8 +31,9 @@ class LazyText:
     """A text column whose first and last values are known and whose whole
     content is read only when asked for (the wall clock of a large export)."""
 
-    def __init__(self, n_rows: int, first: str | None, last: str | None, loader: Callable[[], pa.Array]):
-        self.n_rows, self.first, self.last = n_rows, first, last
+    def __init__(self, n_rows: int, first: str | None, last: str | None, loader: Callable[[], pa.Array],
+                 path: str | None = None):
+        self.n_rows, self.first, self.last, self.path = n_rows, first, last, path
         self._loader = loader
         self._array: pa.Array | None = None
 
@@ -42,7 +44,8 @@ class LazyText:
         if self._array is None:
             self._array = self._loader()
             if len(self._array) != self.n_rows:
-                raise ParseError(None, "wall-clock column re-read with a different row count")
+                raise ParseError(self.path, "the wall-clock column re-read with a different row count: the file "
+                                 "changed while it was read?")
         return self._array
 
 
@@ -77,6 +80,76 @@ def as_text(values) -> pa.Array:
     return pc.if_else(pc.equal(arr, ""), pa.scalar(None, pa.string()), arr)
 
 
+def _string_buffers(arr: pa.Array):
+    """``(starts, lengths, data bytes)`` of a string array as numpy views."""
+    width = 8 if pa.types.is_large_string(arr.type) else 4
+    bufs = arr.buffers()
+    off = np.frombuffer(bufs[1], dtype=np.int64 if width == 8 else np.int32, count=len(arr) + 1,
+                        offset=arr.offset * width).astype(np.int64)
+    data = np.frombuffer(bufs[2], dtype=np.uint8) if bufs[2] is not None else np.zeros(0, np.uint8)
+    return off[:-1], np.diff(off), data
+
+
+def hms_seconds(values) -> np.ndarray | None:
+    """Seconds of ``H..H:MM:SS`` / ``H..H:MM:SS.fff`` strings (Neware's
+    durations, hours past 24), read digit by digit with numpy; NaN where a
+    cell has another shape.  None for non-string input.  The same numbers as
+    :func:`parse_duration` gives, at a fraction of the cost of a regex per row."""
+    arr = values.combine_chunks() if isinstance(values, pa.ChunkedArray) else values
+    if not isinstance(arr, pa.Array) or not (pa.types.is_string(arr.type) or pa.types.is_large_string(arr.type)):
+        return None
+    out = np.empty(len(arr))
+    block = 1 << 18  # rows at a time: the temporaries of a block stay small on a large export
+    for a in range(0, len(arr), block):
+        out[a:a + block] = _hms_block(arr.slice(a, block))
+    return out
+
+
+def _hms_block(arr: pa.Array) -> np.ndarray:
+    starts, lengths, data = _string_buffers(arr)
+    out = np.full(len(arr), np.nan)
+    valid = np.ones(len(arr), dtype=bool) if arr.null_count == 0 else \
+        np.asarray(pc.is_valid(arr).to_numpy(zero_copy_only=False))
+    for length in np.unique(lengths[valid]):
+        rows = np.flatnonzero((lengths == length) & valid)
+        if length < 7 or not rows.size:
+            continue
+        first = starts[rows]
+        grid = np.empty((len(rows), int(length)), dtype=np.uint8)
+        for k in range(int(length)):  # one character column at a time: no (rows x length) index array
+            grid[:, k] = data[first + k]
+        digit = (grid >= 48) & (grid <= 57)
+        for hd in range(1, int(length) - 5):  # hours digits, then ':MM:SS', then an optional fraction
+            tail = int(length) - hd - 6  # 0, or '.f...' (at least 2 characters)
+            if tail == 1:
+                continue
+            ok = (grid[:, hd] == 58) & (grid[:, hd + 3] == 58) & digit[:, :hd].all(1) & digit[:, hd + 1:hd + 3].all(1) \
+                & digit[:, hd + 4:hd + 6].all(1)
+            if tail:
+                ok &= (grid[:, hd + 6] == 46) & digit[:, hd + 7:].all(1)
+            ok &= np.isnan(out[rows])
+            if not ok.any():
+                continue
+            sub = grid[ok]
+
+            def g(k: int) -> np.ndarray:  # one digit column at a time: no int64 copy of the grid
+                return sub[:, k].astype(np.int64) - 48
+            hours = np.zeros(len(sub), dtype=np.int64)
+            for k in range(hd):
+                hours = hours * 10 + g(k)
+            whole = hours * 3600 + (g(hd + 1) * 10 + g(hd + 2)) * 60 + g(hd + 4) * 10 + g(hd + 5)
+            sec = whole.astype("float64")
+            if tail:
+                # the seconds with their fraction parsed as the regex path parses them (exactly the same
+                # double): h*3600 + m*60 is an exact integer, then the float seconds are added
+                picked = pc.take(arr, pa.array(rows[ok]))
+                frac = pc.cast(pc.utf8_slice_codeunits(picked, hd + 4, int(length)), pa.float64())
+                sec = (whole - (g(hd + 4) * 10 + g(hd + 5))).astype("float64") + \
+                    np.asarray(frac.to_numpy(zero_copy_only=False), dtype="float64")
+            out[rows[ok]] = sec
+    return out
+
+
 def parse_duration(values) -> np.ndarray:
     """Seconds from duration strings.
 
@@ -84,6 +157,9 @@ def parse_duration(values) -> np.ndarray:
     ``130:57:00`` (hours above 24), ``02:18:47``, ``18:47.5`` and plain
     numbers (taken as seconds).  Unparseable cells become NaN.
     """
+    fast = hms_seconds(values)
+    if fast is not None and not np.isnan(fast).any():
+        return fast  # every cell 'H:MM:SS[.f]': no regex needed
     arr = as_text(values)
     arr = pc.replace_substring(arr, ",", ".")
     parts = pc.extract_regex(arr, r"^(?:(?P<d>\d+)\s*d\s*)?(?:(?P<h>\d+):)?(?P<m>\d+):(?P<s>\d+(?:\.\d*)?)$")
@@ -95,15 +171,17 @@ def parse_duration(values) -> np.ndarray:
     out = np.nan_to_num(d) * 86400 + np.nan_to_num(h) * 3600 + m * 60 + sec
     plain = np.isnan(m)
     if plain.any():
+        import pandas as pd
         num = pd.to_numeric(pd.Series(arr.to_pandas()[plain]), errors="coerce").to_numpy("float64", na_value=np.nan)
         out[plain] = num
     return out
 
 
-def parse_datetime(values, formats: tuple[str, ...], *, path: str,
-                   column: str) -> tuple[pd.DatetimeIndex, str]:
+def parse_datetime(values, formats: tuple[str, ...], *, path: str, column: str):
     """Parse wall-clock strings with the first of *formats* that parses the
-    first non-empty values; returns naive timestamps and the format used."""
+    first non-empty values; returns naive timestamps (a pandas
+    ``DatetimeIndex``) and the format used."""
+    import pandas as pd
     arr = as_text(values)
     s = pd.Series(arr.to_pandas(), dtype=object)
     first = s.dropna()
@@ -127,8 +205,9 @@ def zone(tz: str) -> ZoneInfo:
         raise ParseError(None, f"unknown time zone {tz!r} (use an IANA name such as 'Europe/Berlin' or 'UTC')") from exc
 
 
-def to_unix(naive: pd.DatetimeIndex, tz: str) -> np.ndarray:
-    """Unix seconds from naive wall-clock timestamps interpreted in *tz*."""
+def to_unix(naive, tz: str) -> np.ndarray:
+    """Unix seconds from naive wall-clock timestamps (a pandas
+    ``DatetimeIndex``) interpreted in *tz*."""
     z = zone(tz)
     try:
         idx = naive.tz_localize(z, ambiguous="raise", nonexistent="shift_forward")
@@ -145,111 +224,57 @@ def to_unix(naive: pd.DatetimeIndex, tz: str) -> np.ndarray:
     return ns / 1e9
 
 
-def _encode(values) -> tuple[np.ndarray, list]:
-    """Dictionary-encode text values: per-row codes (-1 for empty) and the
-    trimmed distinct values.  Trimming the few distinct values, not every
-    row, keeps this cheap on millions of rows."""
-    if isinstance(values, pa.ChunkedArray):
-        values = values.combine_chunks()
-    if not isinstance(values, pa.Array):
-        values = pa.array(np.asarray(values, dtype=object), type=pa.string(), from_pandas=True)
-    if pa.types.is_dictionary(values.type):
-        enc = values
-    else:
-        enc = pc.dictionary_encode(values)
-    codes = enc.indices.fill_null(-1).to_numpy(zero_copy_only=False).astype(np.int64)
-    raw = [("" if u is None else str(u)).strip(" \t\r\"'") for u in enc.dictionary.to_pylist()]
-    # distinct raw values may trim to the same label: merge them
-    labels = list(dict.fromkeys(u for u in raw if u))
-    pos = {u: k for k, u in enumerate(labels)}
-    remap = np.array([pos.get(u, -1) for u in raw] + [-1], dtype=np.int64)
-    return remap[codes], labels
+def categorical(values) -> pa.DictionaryArray:
+    """Dictionary-encoded trimmed text values (a pandas ``category`` once in a frame)."""
+    codes, labels = encode_text(values)
+    return pa.DictionaryArray.from_arrays(pa.array(codes.astype(np.int32), mask=codes < 0),
+                                          pa.array(labels, type=pa.string()))
 
 
-def _state_codes(states, rule: StateSign) -> tuple[np.ndarray, dict[str, str]]:
-    """+1 charge, -1 discharge, 0 rest, NaN other, per row (vectorised via
-    the few unique state values)."""
-    codes, uniques = _encode(states)
-    mapping: dict[str, str] = {}
-    val = np.full(len(uniques) + 1, np.nan)
-    for k, u in enumerate(uniques):
-        if any(re.fullmatch(p, u, flags=re.IGNORECASE) for p in rule.charge):
-            val[k], mapping[u] = 1.0, "charge"
-        elif any(re.fullmatch(p, u, flags=re.IGNORECASE) for p in rule.discharge):
-            val[k], mapping[u] = -1.0, "discharge"
-        elif any(re.fullmatch(p, u, flags=re.IGNORECASE) for p in rule.rest):
-            val[k], mapping[u] = 0.0, "rest"
-        else:
-            mapping[u] = "other"
-    return val[codes], mapping
+def _strptime_ns(value: str, formats: tuple[str, ...]) -> tuple[int, str] | None:
+    """``(naive nanoseconds since the epoch, format)`` of the first format that
+    parses *value* with the standard library, else None (the caller then
+    asks pandas, whose rules are the reference)."""
+    for fmt in formats:
+        try:
+            d = _dt.datetime.strptime(value, fmt)
+        except ValueError:
+            continue
+        days = (d.date() - _dt.date(1970, 1, 1)).days
+        return ((days * 86400 + d.hour * 3600 + d.minute * 60 + d.second) * 10**9 + d.microsecond * 1000), fmt
+    return None
 
 
-def categorical(values) -> pd.Categorical:
-    """Categorical of trimmed text values (Arrow dictionary encoding)."""
-    codes, labels = _encode(values)
-    return pd.Categorical.from_codes(codes, categories=pd.Index(labels, dtype=object))
-
-
-def apply_sign(current: np.ndarray, states: np.ndarray | None, layout: Layout,
-               meta: RecordMetadata, header: str, state_header: str | None) -> np.ndarray:
-    """Return the current with + = charge, deciding by the state column where
-    the layout has one (see :class:`StateSign`)."""
-    if layout.sign is None or states is None:
-        if layout.current_positive == "discharge":
-            meta.source_current_sign = f"signed, positive = discharge ('{header}')"
-            meta.conversions.append("current negated (source is positive on discharge)")
-            return -current
-        meta.source_current_sign = f"signed, positive = charge ('{header}')"
-        return current
-    code, mapping = _state_codes(states, layout.sign)
-    meta.extra["_state_code"] = code
-    loaded = np.abs(current) > 0
-    chg = loaded & (code == 1.0)
-    dch = loaded & (code == -1.0)
-    n_c, n_d = int(chg.sum()), int(dch.sum())
-    agree = int((current[chg] > 0).sum() + (current[dch] < 0).sum())
-    inverted = int((current[chg] < 0).sum() + (current[dch] > 0).sum())
-    has_negative = bool((current < 0).any())
-    meta.extra["state_mapping"] = mapping
-    if (n_c + n_d) and has_negative and agree >= 0.99 * (n_c + n_d):
-        meta.source_current_sign = (f"signed, positive = charge, consistent with state column "
-                                    f"'{state_header}' ({agree}/{n_c + n_d} loaded rows)")
-        return current
-    if (n_c + n_d) and has_negative and inverted >= 0.99 * (n_c + n_d):
-        meta.source_current_sign = f"signed, positive = discharge (state column '{state_header}' decides)"
-        meta.conversions.append(f"current negated: '{state_header}' shows the source is positive on discharge")
-        return -current
-    sign = np.where(np.isnan(code), np.sign(current), code)
-    out = np.abs(current) * np.where(sign == 0, 1.0, sign)
-    # rest rows keep their measured (near-zero) value with its own sign
-    rest = code == 0.0
-    out[rest] = current[rest]
-    other = np.isnan(code) & loaded
-    if other.any():
-        labels = sorted({k for k, v in mapping.items() if v == "other" and k})
-        meta.warn(f"{int(other.sum())} rows with current in state(s) {labels} that are neither charge "
-                  f"nor discharge: their sign was kept as exported")
-    if has_negative:
-        meta.warn(f"current sign disagreed with state column '{state_header}' on "
-                  f"{(n_c + n_d) - agree} loaded rows; the state column decided")
-    meta.source_current_sign = f"magnitude + state column '{state_header}' (state decides the sign)"
-    meta.conversions.append(f"current sign taken from state column '{state_header}'")
-    return out
-
-
-def _step_type_from_states(code: np.ndarray) -> pd.Categorical:
-    idx = np.where(code == 1.0, 0, np.where(code == -1.0, 1, np.where(code == 0.0, 2, 3)))
-    cats = pd.Index(["CHG", "DCH", "REST", "OTHER"])
-    used = np.unique(idx)
-    remap = np.full(4, -1)
-    remap[used] = np.arange(len(used))
-    return pd.Categorical.from_codes(remap[idx], categories=cats[used])
+def _two_stamps_unix(v0: str, v1: str, formats: tuple[str, ...], tz: str) -> tuple[np.ndarray, str] | None:
+    """Unix seconds of two wall-clock stamps without pandas, exactly as
+    :func:`to_unix` computes them, or None where the standard library cannot
+    say it the same way (unparsed, or a stamp in a DST gap or fold)."""
+    first = _strptime_ns(v0, formats)
+    if first is None:
+        return None
+    last = _strptime_ns(v1, (first[1],))
+    if last is None:
+        return None
+    z = zone(tz)
+    out = []
+    for ns in (first[0], last[0]):
+        if tz != "UTC":
+            naive = _dt.datetime(1970, 1, 1) + _dt.timedelta(microseconds=ns // 1000)
+            off0 = naive.replace(tzinfo=z, fold=0).utcoffset()
+            off1 = naive.replace(tzinfo=z, fold=1).utcoffset()
+            if off0 != off1:
+                return None  # ambiguous or nonexistent local time: pandas' rules decide
+            ns -= int(off0.total_seconds()) * 10**9
+        out.append(np.float64(ns) / 1e9)
+    return np.array(out), first[1]
 
 
 def build_record(cols: dict[str, SourceColumn], layout: Layout, meta: RecordMetadata, *,
                  tz: str = "UTC", first_line: int = 1, line_numbers: np.ndarray | None = None,
-                 date_hint: _dt.date | None = None, line_of: Callable[[int], int] | None = None) -> pd.DataFrame:
-    """Convert mapped source columns to the canonical DataFrame.
+                 date_hint: _dt.date | None = None, line_of: Callable[[int], int] | None = None,
+                 sign: str | None = None, as_table: bool = False):
+    """Convert mapped source columns to the canonical DataFrame (a pyarrow
+    Table with *as_table*, for writers that need no pandas).
 
     Parameters
     ----------
@@ -266,6 +291,9 @@ def build_record(cols: dict[str, SourceColumn], layout: Layout, meta: RecordMeta
         messages.
     date_hint
         Date of the test from the preamble, for time-only timestamps.
+    sign
+        ``"charge-positive"`` / ``"discharge-positive"``: the user's statement
+        of how the source signs its current (overrides every rule).
     """
     path = meta.source_path
     line_of = line_of or _line_mapper(first_line, line_numbers)
@@ -277,13 +305,13 @@ def build_record(cols: dict[str, SourceColumn], layout: Layout, meta: RecordMeta
     if missing:
         wanted = []
         for t in missing:
-            specs = [c for c in layout.columns if c.target == t]
             words = t.split("_")[0] if t != "test_time_second" else "test time"
-            examples = " or ".join(repr(c.label) for c in specs[:2])
-            wanted.append(f"{words} (a column like {examples})" if examples else words)
+            has = any(c.target == t for c in layout.columns)
+            wanted.append(f"{words} (a column like {layout.labels_for(t)})" if has else words)
         raise ParseError(path, f"missing required column(s) for format '{layout.name}': " + ", ".join(wanted))
 
     # numbers with units ------------------------------------------------------
+    unlabelled: set[str] = set()
     for target, sc in cols.items():
         if target.startswith("_") or sc.spec.kind not in _NUMERIC_KINDS:
             continue
@@ -299,6 +327,8 @@ def build_record(cols: dict[str, SourceColumn], layout: Layout, meta: RecordMeta
             meta.units[target] = unit
         elif q is not None:
             unit = sc.unit or sc.spec.unit
+            if sc.unit is None or sc.unit.strip().lower() == sc.header.strip().lower():
+                unlabelled.add(target)  # no unit, or the header is a bare unit word ('Volts')
             if unit is None:
                 unit = _units.CANONICAL_UNIT[q]
                 meta.conversions.append(f"'{sc.header}': no unit in header, {unit} assumed")
@@ -336,6 +366,7 @@ def build_record(cols: dict[str, SourceColumn], layout: Layout, meta: RecordMeta
         if sc.spec.kind == "epoch":
             unix = np.asarray(sc.values, dtype="float64")
         elif sc.spec.kind == "excel":
+            import pandas as pd
             days = np.asarray(sc.values, dtype="float64")
             naive = pd.DatetimeIndex(pd.Timestamp("1899-12-30") + pd.to_timedelta(days, unit="D"))
             unix = to_unix(naive.round("ms"), tz)
@@ -368,10 +399,11 @@ def build_record(cols: dict[str, SourceColumn], layout: Layout, meta: RecordMeta
         state_header = cols["_state"].header
     cur_sc = cols["current_ampere"]
     out["current_ampere"] = apply_sign(np.asarray(out["current_ampere"], dtype="float64"), states, layout,
-                                       meta, cur_sc.header, state_header)
+                                       meta, cur_sc.header, state_header, override=sign,
+                                       voltage=np.asarray(out["voltage_volt"], dtype="float64"))
     code = meta.extra.pop("_state_code", None)
     if code is not None and "step_type" not in cols:
-        out["step_type"] = _step_type_from_states(code)
+        out["step_type"] = step_type_from_states(code)
     for target, sc in cols.items():
         if sc.spec.kind == "str" and not target.startswith("_"):
             out[target] = categorical(sc.values)
@@ -381,8 +413,14 @@ def build_record(cols: dict[str, SourceColumn], layout: Layout, meta: RecordMeta
     for c in ("step_id", "cycle_count", "record_index", "step_count"):
         if c in arrays:
             v = np.asarray(arrays[c], dtype="float64")
+            if len(v) and np.isnan(v).all():
+                # an empty counter column is not a column of zeros
+                meta.warn(f"column '{meta.column_map.get(c, c)}' is empty in every row: no {c} in the record")
+                del arrays[c]
+                meta.column_map.pop(c, None)
+                continue
             if np.isnan(v).any():
-                v = pd.Series(v).ffill().bfill().fillna(0).to_numpy()
+                v = _fill_gaps(v)
             arrays[c] = v.astype("int64")
     if "step_count" in arrays:
         # a vendor running step counter (Neware 'Step Number'): renumber from 1
@@ -391,11 +429,24 @@ def build_record(cols: dict[str, SourceColumn], layout: Layout, meta: RecordMeta
     else:
         key = arrays.get("step_id")
         if key is None and "step_type" in arrays:
-            key = np.asarray(arrays["step_type"].codes)
+            st = arrays["step_type"]
+            key = st.indices.fill_null(-1).to_numpy() if isinstance(st, pa.DictionaryArray) else np.asarray(st.codes)
         if key is not None:
             arrays["step_count"] = step_count_from(np.asarray(key))
-    check_values(arrays, meta, line_of)
-    return frame_from_arrays(arrays)
+    check_values(arrays, meta, line_of, unlabelled)
+    return table_from_arrays(arrays) if as_table else frame_from_arrays(arrays)
+
+
+def _fill_gaps(v: np.ndarray) -> np.ndarray:
+    """NaN counter values filled from the row before (after, at the start; 0 if all NaN)."""
+    ok = ~np.isnan(v)
+    if not ok.any():
+        return np.zeros_like(v)
+    idx = np.where(ok, np.arange(len(v)), -1)
+    np.maximum.accumulate(idx, out=idx)
+    first = int(np.flatnonzero(ok)[0])
+    idx[idx < 0] = first
+    return v[idx]
 
 
 def _datetime_to_unix(sc: SourceColumn, layout: Layout, meta: RecordMetadata, tz: str,
@@ -449,13 +500,17 @@ def _datetime_to_unix(sc: SourceColumn, layout: Layout, meta: RecordMetadata, tz
         meta.conversions.append(f"'{sc.header}' holds times only: date {date_hint.isoformat()} taken from the preamble")
     if test_time is not None and np.isfinite(test_time).any():
         i0, i1 = int(idx[0]), int(idx[-1])
-        first, fmt = parse_datetime(np.array([value(i0)], dtype=object), formats, path=path, column=sc.header)
-        last = pd.to_datetime(pd.Series([value(i1)]), format=fmt, errors="coerce")
-        if last.isna().any():
-            raise ParseError(path, f"timestamp {value(i1)!r} does not match the format {fmt!r} of the first "
-                             f"timestamp {value(i0)!r}", line=line_of(i1), column=sc.header)
-        ends = pd.DatetimeIndex([first[0], last.iloc[0]])
-        u = to_unix(ends, tz)
+        quick = _two_stamps_unix(value(i0), value(i1), formats, tz)
+        if quick is not None:
+            u, fmt = quick
+        else:
+            import pandas as pd
+            first, fmt = parse_datetime(np.array([value(i0)], dtype=object), formats, path=path, column=sc.header)
+            last = pd.to_datetime(pd.Series([value(i1)]), format=fmt, errors="coerce")
+            if last.isna().any():
+                raise ParseError(path, f"timestamp {value(i1)!r} does not match the format {fmt!r} of the first "
+                                 f"timestamp {value(i0)!r}", line=line_of(i1), column=sc.header)
+            u = to_unix(pd.DatetimeIndex([first[0], last.iloc[0]]), tz)
         t0 = u[0] - test_time[i0]
         drift = (u[1] - u[0]) - (test_time[i1] - test_time[i0])
         span = abs(test_time[i1] - test_time[i0])
@@ -485,6 +540,7 @@ def _datetime_to_unix(sc: SourceColumn, layout: Layout, meta: RecordMetadata, tz
     arr = pc.binary_join_element_wise(prefix, as_text(raw), "") if time_only else as_text(raw)
     naive, fmt = parse_datetime(arr, formats, path=path, column=sc.header)
     if time_only:
+        import pandas as pd
         # a time-only column rolls over at midnight: add a day at every backwards jump
         ns = naive.as_unit("ns").asi8.astype("float64")
         jumps = np.r_[0, np.diff(ns)] < -12 * 3600e9
@@ -496,55 +552,3 @@ def _datetime_to_unix(sc: SourceColumn, layout: Layout, meta: RecordMetadata, tz
                   f"(first at line {line_of(k)}: {arr[k].as_py()!r})")
     meta.conversions.append(f"'{sc.header}' parsed with {fmt!r} as wall clock in {tz} -> Unix s")
     return to_unix(naive, tz)
-
-
-def check_values(arrays: dict, meta: RecordMetadata, line_of: Callable[[int], int]) -> None:
-    """Unit contradictions, absurd values and time order: fix what is certain,
-    warn with line numbers, never reorder rows.  Works in place on the
-    column arrays."""
-    v = np.asarray(arrays["voltage_volt"], dtype="float64")
-    if not len(v):
-        return
-    finite = np.isfinite(v)
-    if finite.any():
-        med = float(np.median(np.abs(v[finite][:: max(1, finite.sum() // 100_000)])))
-        if med > 100.0 and meta.units.get("voltage_volt", "V") in ("V", "Volts", "Volt", None):
-            arrays["voltage_volt"] = v / 1000.0
-            hdr = meta.column_map.get("voltage_volt", "voltage")
-            meta.conversions.append(f"'{hdr}' values are in mV although the header says V: divided by 1000")
-            meta.warn(f"column '{hdr}' is labelled volts but holds millivolts (median {med:.0f}); converted")
-    for col, limit, unit in (("voltage_volt", 1000.0, "V"), ("current_ampere", 1e5, "A")):
-        x = np.asarray(arrays[col], dtype="float64")
-        with np.errstate(invalid="ignore"):
-            bad = ~(np.abs(x) <= limit)
-        if bad.any():
-            k = int(np.flatnonzero(bad)[0])
-            nan_count = int((~np.isfinite(x)).sum())
-            absurd = int(bad.sum()) - nan_count
-            what = []
-            if nan_count:
-                what.append(f"{nan_count} missing/NaN")
-            if absurd:
-                what.append(f"{absurd} beyond +-{limit:g} {unit}")
-            meta.warn(f"column '{meta.column_map.get(col, col)}': {' and '.join(what)} values "
-                      f"(first at line {line_of(k)}: {float(x[k])!r}); set to NaN")
-            x = x.copy()
-            x[bad] = np.nan
-            arrays[col] = x
-    t = np.asarray(arrays["test_time_second"], dtype="float64")
-    nan_t = ~np.isfinite(t)
-    if nan_t.any():
-        k = int(np.flatnonzero(nan_t)[0])
-        meta.warn(f"column '{meta.column_map.get('test_time_second', 'test time')}': {int(nan_t.sum())} missing/NaN "
-                  f"test times (first at line {line_of(k)}); kept as NaN, time-order checks skip them")
-        t = t[~nan_t]
-    if len(t) > 1:
-        dt = np.diff(t)
-        back = np.flatnonzero(dt < 0)
-        same = np.flatnonzero(dt == 0)
-        if back.size:
-            meta.warn(f"test time goes backwards {back.size} times (first at line {line_of(int(back[0]) + 1)}: "
-                      f"{t[back[0]]:g} s -> {t[back[0] + 1]:g} s); rows kept in file order")
-        if same.size:
-            meta.warn(f"test time repeats on {same.size} rows (first at line {line_of(int(same[0]) + 1)}); "
-                      "rows kept in file order")
