@@ -80,8 +80,14 @@ class TestAnalysis:
     set_fit_objects: dict[int, Any] = field(default_factory=dict)
     #: the fits the table's RC pairs come from ("relaxation fits" / "pulse-set fits")
     rc_family: str = ""
-    #: the OCV between the rests of each pulse set as its fit found it (:func:`.rc_pulse_set.set_ocv_curves`)
+    #: the OCV between the rests of each pulse set as its fit found it (:func:`.pulse_sets.set_ocv_curves`)
     set_ocv_curves: list[dict[str, Any]] = field(default_factory=list)
+    #: current dependence found in this test (:class:`.current.CurrentDependence`), else None; the
+    #: tables then hold the lowest C-rate's points and ``*_all`` keep every point
+    current: Any = None
+    r0_points_all: pd.DataFrame | None = None
+    rc_fits_all: pd.DataFrame | None = None
+    set_fits_all: pd.DataFrame | None = None
     spectra: pd.DataFrame | None = None
     table: pd.DataFrame | None = None
     thermal: ThermalFit | None = None
@@ -204,7 +210,8 @@ def pulses_table(test: TestAnalysis) -> pd.DataFrame:
     """Every RC fit of a test, lmfit and ARX in long format (``method`` column),
     joined with the measured bandwidth of the same rest and the R0 at its edge."""
     parts = []
-    for name, f in (("lmfit", test.rc_fits), ("arx", test.arx_fits)):
+    lm = test.rc_fits_all if test.rc_fits_all is not None else test.rc_fits
+    for name, f in (("lmfit", lm), ("arx", test.arx_fits)):
         if f is not None and len(f):
             g = f.copy().rename(columns={"method": "fit_method", "temperature_C": "point_temperature_C"})
             g.insert(0, "method", name)

@@ -15,7 +15,9 @@ Pipeline
 2. **Per test** (one per temperature): :func:`segment.segment_steps`,
    :func:`protocol.detect_protocol`, :func:`soc.estimate_capacity`,
    :func:`soc.soc_trace`, :func:`ocv.ocv_points`, :func:`resistance.r0_points`,
-   :func:`rc_fit.fit_all` (lmfit) and :func:`arx.fit_all` (linear ARX),
+   :func:`rc_fit.fit_all` (lmfit relaxation fits), :func:`.pulse_sets.fit_pulse_sets`
+   (the ECM simulated over each whole pulse set), :func:`arx.fit_all` (linear ARX, only
+   with ``arx=True``),
    :func:`spectrum.step_spectra`.  The capacity used for SOC everywhere is the
    user's, else the estimate of the test nearest 25 degC (so SOC is on one
    scale at all temperatures); each test's own estimate is reported.
@@ -138,7 +140,8 @@ def analyse_soc(test: TestAnalysis, capacity_Ah: float, eta: float, *, partial: 
 
 
 def analyse_soc_dependent(test: TestAnalysis, *, n_rc: int, partial: bool, spectrum_threshold: float,
-                          step: Callable[[str], None] = _no_step, capacity_Ah: float | None = None) -> TestAnalysis:
+                          step: Callable[[str], None] = _no_step, capacity_Ah: float | None = None,
+                          arx_fits: bool = False) -> TestAnalysis:
     """Stage 2c, in place: everything else that depends on SOC: R0, RC (lmfit, with the
     1-RC refits of short rests), ARX, spectra.  *step(name)* is called after each
     (``"R0"``, ``"RC fits"``, ``"spectra"``)."""
@@ -154,11 +157,13 @@ def analyse_soc_dependent(test: TestAnalysis, *, n_rc: int, partial: bool, spect
     if test.ocv_points is not None and len(test.ocv_points):
         from . import pulse_sets
         sets = _stage(test, "RC fits (pulse sets)", True, pulse_sets.fit_pulse_sets, df, steps, s,
-                      test.ocv_points, n_rc=n_rc, capacity_Ah=capacity_Ah, r0_points=test.r0_points)
+                      test.ocv_points, n_rc=n_rc, capacity_Ah=capacity_Ah, r0_points=test.r0_points,
+                      rc_fits=test.rc_fits)
         if sets is not None:
             test.set_fits, test.set_fit_objects = sets
             test.set_ocv_curves = pulse_sets.set_ocv_curves(df, steps, s, test.ocv_points, test.set_fit_objects)
-    test.arx_fits = _stage(test, "RC fits (ARX)", True, arx.fit_all, df, steps, s, n_rc=n_rc)
+    if arx_fits:
+        test.arx_fits = _stage(test, "RC fits (ARX)", True, arx.fit_all, df, steps, s, n_rc=n_rc)
     step("RC fits")
     v = df["voltage_volt"].to_numpy(dtype=float)
     res = np.nanmin(np.diff(np.unique(np.round(v[:100000], 7)))) if len(v) > 2 else 0.0
@@ -254,7 +259,7 @@ def characterise(paths: Sequence | str | Path | pd.DataFrame, *, capacity_Ah: fl
                  t_ref_C: float = 25.0, require_arrhenius: bool = False, validate: bool = True,
                  thermal: bool = True, group_tolerance_K: float = 3.0, max_extrapolation: float = 0.05,
                  spectrum_threshold: float = _spectrum.DEFAULT_THRESHOLD,
-                 anchor: str = "voltage_limits", soc0: float | None = None,
+                 anchor: str = "voltage_limits", soc0: float | None = None, arx: bool = False,
                  progress: ProgressCallback | None = None) -> CharacterisationResult:
     """Characterise a cell from one or more test files (the stages are in the module docstring).
 
@@ -326,6 +331,15 @@ def characterise(paths: Sequence | str | Path | pd.DataFrame, *, capacity_Ah: fl
         SOC (fraction, 0..1) of the first row of every file, for records that
         never reach a full or an empty state (no CV charge, no discharge to the
         cut-off); the SOC is then not re-anchored at the voltage limits.
+    arx : bool
+        Also identify every pulse/rest by linear least squares on the ARX form of the
+        discretised ECM (:mod:`.arx`, the paper's method), reported beside the lmfit fits in
+        ``pulses_<T>.csv`` (``method = "arx"``) and compared in the summary.  Off by default:
+        on cycler data (1 mV voltage resolution, rests logged coarser than pulses, a slow
+        pair the window cannot settle) its poles are often complex or outside (0, 1) and where
+        it identifies a pair it differs from lmfit by far more than 10 % (bundled Nissan data:
+        median 276-437 %); it is reliable on uniformly and finely logged data with a settled
+        relaxation (the known-truth synthetic tests).
     progress : callable, optional
         ``progress(label, done, total)`` (:data:`cyclerkit._progress.ProgressCallback`),
         called after each stage of each file (read, segmentation, SOC, OCV,
@@ -368,7 +382,15 @@ def characterise(paths: Sequence | str | Path | pd.DataFrame, *, capacity_Ah: fl
     for t in tests:
         if t.steps is not None and t.soc is not None:
             analyse_soc_dependent(t, n_rc=n_rc, partial=partial, spectrum_threshold=spectrum_threshold,
-                                  step=track.step_for(t), capacity_Ah=cap)
+                                  step=track.step_for(t), capacity_Ah=cap, arx_fits=arx)
+    # ---- 2d: current dependence (several C-rates per SOC level): tables at the lowest
+    from .current import current_dependence, reference_only
+    for t in tests:
+        if t.steps is not None and t.soc is not None and t.r0_points is not None:
+            t.current = current_dependence(t, n_rc, cap)
+            if t.current is not None:
+                reference_only(t, t.current, cap)
+                flags.extend(t.current.notes)
     # ---- 3: tables
     grid = table_grid(tests, soc_grid)
     for t in tests:

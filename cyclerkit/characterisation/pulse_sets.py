@@ -5,7 +5,9 @@ end of a long rest to the end of the next (``closed``), the first steps of a
 record that starts at rest up to the first long rest (``open_start``: the
 first rest is taken as relaxed), and everything after the last long rest
 (``open_end``: a record that ends with pulses and a discharge to the
-cut-off).  :func:`fit_pulse_sets` fits each (``n`` = 1, 2, 3 pairs for the
+cut-off, or pulses before a logging gap), and from the first rest after a
+logging gap that skipped a SOC move (``after_gap``: the Panasonic HPPC files
+omit the SOC-decrement discharges; the cell rested in the gap).  :func:`fit_pulse_sets` fits each (``n`` = 1, 2, 3 pairs for the
 BIC/AIC comparison, one local optimum for the whole test, unidentified pairs
 held at their neighbours' values where that describes the set as well) and
 :func:`set_ocv_curves` gives the OCV each fit found between its rests, which
@@ -13,6 +15,7 @@ the table uses there (the IR-corrected loaded curve of the set's CC move).
 """
 from __future__ import annotations
 
+import itertools
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -38,7 +41,8 @@ class PulseSetWindow:
     soc_end: float
     has_pulses: bool
     segments: list[dict[str, Any]] = field(default_factory=list)
-    #: "closed" (long rest to long rest), "open_start" (record start), "open_end" (record end)
+    #: "closed" (long rest to long rest), "open_start" (from the record's first rest),
+    #: "after_gap" (from the first rest after a logging gap), "open_end" (no long rest after it)
     kind: str = "closed"
     soc_extreme: float = float("nan")
 
@@ -90,30 +94,33 @@ def pulse_set_windows(steps: pd.DataFrame, soc: np.ndarray, time_s: np.ndarray, 
                               bool(pulse[k0 + 1:j1 + 1].any()), segs, kind, ext)
 
     out: list[PulseSetWindow] = []
-    starts = np.flatnonzero(long_rest)
-    if not starts.size:
+    if not long_rest.any():
         return out
+    # where a set may start: the end of a long rest, of the record's first rest, or of the
+    # first rest after a logging gap that skipped a SOC move (the cell rested in the gap)
+    starts = [(int(k), "closed") for k in np.flatnonzero(long_rest)]
     if kinds[0] == "rest" and not long_rest[0] and b[0] - a[0] >= 3:
-        w = make(0, int(starts[0]), "open_start")
+        starts.append((0, "open_start"))
+    for k in np.flatnonzero(gap & (kinds == "rest") & ~long_rest):
+        if b[k] - a[k] >= 3:
+            starts.append((int(k), "after_gap"))
+    for k0, kind in sorted(starts):
+        j = k0 + 1
+        while j < len(kinds) and not gap[j] and not long_rest[j]:
+            j += 1
+        if j < len(kinds) and long_rest[j] and not gap[j]:
+            w = make(k0, j, kind)
+        else:
+            # no long rest before the next gap or the record end: an open set
+            w = make(k0, j - 1, "open_end") if kind == "closed" else None
+            if w is None and kind == "closed":
+                # too long a SOC span (a full discharge at the end): the pulses after the rest
+                jp = k0 + 1
+                while jp < len(kinds) and not gap[jp] and (pulse[jp] or kinds[jp] == "rest"):
+                    jp += 1
+                w = make(k0, jp - 1, "open_end") if jp - 1 > k0 and pulse[k0 + 1:jp].any() else None
         if w is not None:
             out.append(w)
-    for k0, k1 in zip(starts[:-1], starts[1:]):
-        w = make(int(k0), int(k1), "closed")
-        if w is not None:
-            out.append(w)
-    k0 = int(starts[-1])
-    j = k0 + 1
-    while j < len(kinds) and not gap[j]:
-        j += 1
-    w = make(k0, j - 1, "open_end")
-    if w is None:
-        # too long a SOC span (a full discharge at the end): the pulses after the last rest
-        jp = k0 + 1
-        while jp < len(kinds) and not gap[jp] and (pulse[jp] or kinds[jp] == "rest"):
-            jp += 1
-        w = make(k0, jp - 1, "open_end") if jp - 1 > k0 and pulse[k0 + 1:jp].any() else None
-    if w is not None:
-        out.append(w)
     return out
 
 
@@ -130,7 +137,7 @@ def ocv_path(ocv_points: pd.DataFrame, steps: pd.DataFrame, win: PulseSetWindow,
     st = steps["step"].to_numpy(int)
     s_before, s_after = int(st[win.first_step - 1]), int(st[win.last_step])
     p = ocv_points.drop_duplicates("step").set_index(ocv_points.drop_duplicates("step")["step"].astype(int))
-    if win.kind == "open_start":
+    if win.kind in ("open_start", "after_gap"):
         if v_start is None or s_after not in p.index:
             return None
         v0 = float(v_start)
@@ -149,7 +156,7 @@ def ocv_path(ocv_points: pd.DataFrame, steps: pd.DataFrame, win: PulseSetWindow,
     v1 = float(p.loc[s_after, "ocv_V"])
     g = (np.asarray(soc_w, float) - s0) / (s1 - s0) if abs(s1 - s0) > 1e-9 else np.zeros(len(soc_w))
     lo, hi = sorted((s0, s1))
-    if win.kind == "closed" and bs.size >= 3 and bs.min() <= lo + 1e-3 and bs.max() >= hi - 1e-3 and \
+    if win.kind in ("closed", "after_gap") and bs.size >= 3 and bs.min() <= lo + 1e-3 and bs.max() >= hi - 1e-3 and \
             abs(s1 - s0) > 2e-3:
         f = PchipInterpolator(bs, bv)
         p0, p1 = float(f(s0)), float(f(s1))
@@ -200,7 +207,7 @@ def _fill_from_neighbours(fits: dict[int, PulseSetFit], socs: dict[int, float], 
     steps, from a short rest into the cut-off) keeps only its OCV: its pairs and R0 are held
     at its neighbours' values, so that the discharge into the cut-off shows up as the OCV knee
     it is and not as a resistance the cell does not have on charge."""
-    ref = {k: f for k, f in fits.items() if kinds.get(k) == "closed"
+    ref = {k: f for k, f in fits.items() if kinds.get(k) in ("closed", "after_gap")
            and all(f.identified.get(f"tau{j + 1}", False) for j in range(n_rc))}
     if not ref:
         return fits
@@ -258,11 +265,44 @@ def _fill_from_neighbours(fits: dict[int, PulseSetFit], socs: dict[int, float], 
     return out
 
 
+def _relaxation_check(prepared: list, steps: pd.DataFrame, rc_fits: pd.DataFrame | None, n_rc: int, r0_ref
+                      ) -> dict[int, tuple[float, float]]:
+    """How well the relaxation fit of each set's own rests describes the whole set: the set
+    simulated with that fit's pairs and the edges' R0, nothing fitted but the OCV between
+    the rests (``(rmse_mV, rmse_pulses_mV)`` per set).  A linear cell gives the set fit's
+    own RMSE; a cell whose pulses show more than its rests (charge transfer, hysteresis)
+    does not, and the table then takes the pulse-set fits (:mod:`.rc_table`)."""
+    if rc_fits is None or not len(rc_fits) or r0_ref is None:
+        return {}
+    st = steps["step"].to_numpy(int)
+    by_step = rc_fits.set_index(rc_fits["step"].astype(int))
+    out = {}
+    for k, w, arrays, kw in prepared:
+        rests = [int(st[j]) for j in range(w.last_step, w.first_step - 1, -1) if int(st[j]) in by_step.index]
+        for s_ in rests:
+            f = by_step.loc[s_]
+            if isinstance(f, pd.DataFrame):
+                f = f.iloc[0]
+            ab = {x for x in str(f.get("at_bound", "") or "").split(",") if x}
+            tau = [float(f.get(f"tau{j}_s", np.nan)) for j in range(1, n_rc + 1)]
+            r = [float(f.get(f"r{j}_ohm", np.nan)) for j in range(1, n_rc + 1)]
+            if ab or not np.all(np.isfinite(tau + r)):
+                continue
+            try:
+                g = fit_pulse_set(*arrays, n_rc=n_rc, tau_fixed_s=tau, r_fixed_ohm=r, r0_fixed_ohm=float(r0_ref(w.soc)),
+                                  n_grid=0, **kw)
+            except DataError:
+                continue
+            out[k] = (g.rmse_mV, g.rmse_pulses_mV)
+            break
+    return out
+
+
 def fit_pulse_sets(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, ocv_points: pd.DataFrame, *,
                    n_rc: int = 2, compare_n: tuple[int, ...] = (1, 2, 3), capacity_Ah: float | None = None,
                    warm_tau_s: list[np.ndarray] | None = None, long_rest_s: float = 600.0,
-                   fit_kw: dict | None = None, r0_points: pd.DataFrame | None = None
-                   ) -> tuple[pd.DataFrame, dict[int, PulseSetFit]]:
+                   fit_kw: dict | None = None, r0_points: pd.DataFrame | None = None,
+                   rc_fits: pd.DataFrame | None = None) -> tuple[pd.DataFrame, dict[int, PulseSetFit]]:
     """:func:`fit_pulse_set` on every pulse set of a record (:func:`pulse_set_windows`), with
     ``n`` in *compare_n* pairs for the BIC comparison.
 
@@ -308,7 +348,10 @@ def fit_pulse_sets(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, ocv_p
             pulse_rows = int(a_st[last_load] - a)
         else:
             pulse_rows = b - a if w.has_pulses else None
-        kw = dict(boundary_rows=bnd, const_spans=spans, segments=w.segments,
+        # voltage-clamped steps (CV, a regen pulse at the upper limit) are simulated, not fitted
+        held = [(int(a_st[j] - a), int(b_st[j] - a)) for j in range(w.first_step, w.last_step + 1)
+                if kinds[j] in ("cv_charge", "cv_discharge", "dynamic")]
+        kw = dict(boundary_rows=bnd, const_spans=spans, segments=w.segments, exclude_spans=held, cache={},
                   charge_fraction=x if moved else None, pulse_rows=pulse_rows, ocv_free_end=w.open_end,
                   **(fit_kw or {}))
         prepared.append((k, w, (t[a:b], i[a:b], v[a:b], ocv), kw))
@@ -321,7 +364,7 @@ def fit_pulse_sets(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, ocv_p
             starts = list(warm) + ([last] if last is not None and grid else [])
             pn = (noise or {}).get(k)
             try:
-                f = fit_pulse_set(*arrays, n_rc=n, warm_tau_s=starts, n_grid=9 if grid else 0, tau_prior_s=prior,
+                f = fit_pulse_set(*arrays, n_rc=n, warm_tau_s=starts, n_grid=7 if grid else 0, tau_prior_s=prior,
                                   prior_noise_V=pn if pn and pn > 0 else None, **kw)
             except DataError:
                 continue
@@ -330,10 +373,31 @@ def fit_pulse_sets(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, ocv_p
         return out_fits
 
     by_n: dict[int, dict[int, PulseSetFit]] = {}
-    for n in sorted(set(compare_n) | {n_rc}):
+    for n in sorted(set(compare_n) | {n_rc}, key=lambda n: (n != n_rc, n)):
+        if n != n_rc and n_rc in by_n:
+            # the other pair counts, for the BIC comparison: started from the n_rc fit (a faster or
+            # a slower pair added, or each of its time constants alone), no grid
+            out_n: dict[int, PulseSetFit] = {}
+            for k, w, arrays, kw in prepared:
+                base = by_n[n_rc].get(k)
+                if base is None:
+                    continue
+                tb = np.asarray(base.tau_s)
+                if n > n_rc:
+                    starts = [np.sort(np.concatenate((tb, tb.min() / 8 ** np.arange(1, n - n_rc + 1)))),
+                              np.sort(np.concatenate((tb, tb.max() * 5 ** np.arange(1, n - n_rc + 1))))]
+                else:
+                    starts = [np.array(c) for c in itertools.combinations(tb, n)] + \
+                        [np.geomspace(tb.min(), tb.max(), n)]
+                try:
+                    out_n[k] = fit_pulse_set(*arrays, n_rc=n, warm_tau_s=starts, n_grid=0, **kw)
+                except DataError:
+                    continue
+            by_n[n] = out_n
+            continue
         first = run(n, [wt for wt in (warm_tau_s or []) if len(wt) == n], True)
         by_n[n] = _consistent(first, lambda warm, prior, noise, n=n: run(n, warm, False, prior, noise)) \
-            if n > 1 else first
+            if n == n_rc and n > 1 else first
     socs = {k: w.soc for k, w, _, _ in prepared}
     wkinds = {k: w.kind for k, w, _, _ in prepared}
 
@@ -353,14 +417,19 @@ def fit_pulse_sets(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, ocv_p
             near = np.abs(es - sv) <= 0.03
             return float(np.median(ev[near])) if near.any() else float(np.interp(sv, es, ev))
     by_n[n_rc] = _fill_from_neighbours(by_n[n_rc], socs, wkinds, n_rc, refit, r0_ref)
+    relax = _relaxation_check(prepared, steps, rc_fits, n_rc, r0_ref)
     rows, fits = [], {}
     for k, w, arrays, kw in prepared:
         res = {n: f[k] for n, f in by_n.items() if k in f}
+        pulse_i = max((abs(sg["current_A"]) for sg in w.segments if sg["kind"].startswith("pulse")),
+                      default=max((abs(sg["current_A"]) for sg in w.segments), default=np.nan))
         row: dict[str, Any] = {"set": k, "soc": w.soc, "soc_start": w.soc_start, "soc_end": w.soc_end,
-                               "open_end": w.open_end, "kind": w.kind,
+                               "open_end": w.open_end, "kind": w.kind, "pulse_current_A": pulse_i,
+                               "c_rate": pulse_i / capacity_Ah if capacity_Ah else np.nan,
                                "first_step": int(steps["step"].iloc[w.first_step]),
                                "last_step": int(steps["step"].iloc[w.last_step]), "has_pulses": w.has_pulses,
                                "duration_s": float(arrays[0][-1] - arrays[0][0])}
+        row["rmse_relaxation_mV"], row["rmse_pulses_relaxation_mV"] = relax.get(k, (np.nan, np.nan))
         if n_rc not in res:
             continue
         f = res[n_rc]

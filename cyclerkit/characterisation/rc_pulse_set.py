@@ -51,7 +51,7 @@ MAX_REL_SE_TAU = 0.3
 MAX_REL_SE_R = 0.5
 #: A time constant needs a segment of at least this many tau, logged at least 3 x per tau after its edge.
 MIN_SEGMENT_TAUS = 2.0
-MIN_SAMPLES_PER_TAU = 3.0
+MIN_SAMPLES_PER_TAU = 2.0
 _CONST_KINDS = ("rest", "cc_charge", "cc_discharge", "pulse_charge", "pulse_discharge")
 
 
@@ -86,15 +86,14 @@ def _changes(time_s: np.ndarray, c: np.ndarray, tol_A: float):
     span = float(np.ptp(np.concatenate(([0.0], c)))) or 1.0
     q = max(tol_A, 0.01 * span)
     cq = np.asarray(c, float).copy()
-    # a level is held until the current has moved by more than q from it (noise on a CV decay
-    # would otherwise make a change at every sample)
     d_all = np.abs(np.diff(cq))
     if (d_all > tol_A).sum() > 50:
-        level = cq[0]
-        for n in range(1, cq.size):
-            if abs(cq[n] - level) > q or abs(cq[n] - cq[n - 1]) > 0.1 * span:
-                level = cq[n]
-            cq[n] = level
+        # a varying current (CV decay, noise on it): smoothed, then held in steps of q, so
+        # that noise does not make a change at every sample
+        from scipy.ndimage import median_filter
+        sm = median_filter(cq, size=9, mode="nearest")
+        jump = np.concatenate(([False], d_all > 0.1 * span))
+        cq = np.where(jump | np.roll(jump, -1), cq, np.round(sm / q) * q)
     lv = np.concatenate(([0.0], cq))
     d = np.diff(lv)
     idx = np.flatnonzero(np.abs(d) > 1e-12 * span)
@@ -175,7 +174,9 @@ class PulseSetFit:
     tau_bounds_s: tuple[float, float]
     success: bool
     message: str
+    #: data - model (V) at the rows ``residual_rows`` of the set (every pulse row, up to 4000 others)
     residuals_V: np.ndarray = field(default_factory=lambda: np.empty(0), repr=False)
+    residual_rows: np.ndarray = field(default_factory=lambda: np.empty(0, int), repr=False)
     #: parameters held at given values (their neighbours'), not fitted
     fixed: list[str] = field(default_factory=list)
 
@@ -208,6 +209,47 @@ def hat_basis(x: np.ndarray, n_knots: int, free_end: bool = False) -> np.ndarray
     return np.clip(1.0 - np.abs(np.asarray(x, float)[:, None] - xk[None, :]) / h, 0.0, None)
 
 
+def _prepare(time_s, current_A, voltage_V, ocv_V, boundary_rows, const_spans, segments, exclude_spans,
+             charge_fraction, ocv_knots, ocv_free_end, pulse_rows, per_segment, uniform) -> dict[str, Any]:
+    """The parts of :func:`fit_pulse_set` that depend on the set only (not on the pair count or
+    held values): current levels and changes, decimated rows, OCV-correction basis."""
+    t = np.asarray(time_s, float) - float(time_s[0])
+    v = np.asarray(voltage_V, float)
+    ocv = np.asarray(ocv_V, float)
+    i = np.asarray(current_A, float).copy()
+    if const_spans:
+        for a, b in const_spans:
+            if b > a:
+                i[a:b] = np.median(i[a:b])
+    br = np.asarray([] if boundary_rows is None else boundary_rows, int)
+    c = interval_current(t, i, br)
+    span = float(np.ptp(np.concatenate(([0.0], c)))) or 1.0
+    t_ch, d_i = _changes(t, c, 1e-3 * span)
+    if t_ch.size == 0:
+        raise DataError("the pulse set carries no current step")
+    segs = segments or []
+    dts = [sg["dt_edge_s"] for sg in segs if np.isfinite(sg.get("dt_edge_s", np.nan)) and sg["dt_edge_s"] > 0]
+    dt_min = min(dts) if dts else float(np.median(np.diff(t)))
+    edges_t = t[br.clip(1, t.size - 1) - 1] if br.size else t_ch
+    idx = _decimate(t, np.unique(np.concatenate((edges_t, t_ch[np.abs(d_i) > 0.1 * span]))), per_segment, uniform)
+    if exclude_spans:
+        keep = np.ones(t.size, bool)
+        for a, b in exclude_spans:
+            keep[max(a, 1):b] = False
+        idx = idx[keep[idx]]
+    m_k = int(ocv_knots) if charge_fraction is not None and ocv_knots else 0
+    x = np.clip(np.asarray(charge_fraction, float), 0.0, 1.0) if m_k else None
+    pr = int(pulse_rows) if pulse_rows else 0
+    ev = np.unique(np.concatenate((np.arange(min(pr, t.size)),
+                                   np.linspace(0, t.size - 1, min(t.size, 4000)).round().astype(int))))
+    te = t[idx]
+    return {"m_k": m_k, "t": t, "v": v, "ocv": ocv, "i": i, "t_ch": t_ch, "d_i": d_i, "span": span, "segs": segs,
+            "dt_min": dt_min, "idx": idx, "ev": ev, "x": x, "te": te, "ve": v[idx], "oe": ocv[idx], "ie": i[idx],
+            "lag": change_lag(te, t_ch), "lag_ev": change_lag(t[ev], t_ch),
+            "H": hat_basis(x[idx], m_k, ocv_free_end) if m_k else np.zeros((idx.size, 0)),
+            "H_ev": hat_basis(x[ev], m_k, ocv_free_end) if m_k else np.zeros((ev.size, 0))}
+
+
 def fit_pulse_set(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarray, ocv_V: np.ndarray, *,
                   n_rc: int = 2, boundary_rows: np.ndarray | None = None,
                   const_spans: list[tuple[int, int]] | None = None, segments: list[dict] | None = None,
@@ -215,10 +257,11 @@ def fit_pulse_set(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarr
                   ocv_curvature_V: float = 0.004, noise_V: float = 1e-3,
                   warm_tau_s: list[np.ndarray] | None = None, tau_min_s: float | None = None,
                   tau_max_s: float | None = None, pulse_rows: int | None = None,
-                  per_segment: int = 60, uniform: int = 40, n_grid: int = 9,
+                  per_segment: int = 60, uniform: int = 40, n_grid: int = 8,
                   tau_prior_s: np.ndarray | None = None, tau_prior_sigma: float = float(np.log(3.0)),
                   prior_noise_V: float | None = None, tau_fixed_s: list[float | None] | None = None,
-                  r_fixed_ohm: list[float | None] | None = None, r0_fixed_ohm: float | None = None) -> PulseSetFit:
+                  r_fixed_ohm: list[float | None] | None = None, r0_fixed_ohm: float | None = None,
+                  exclude_spans: list[tuple[int, int]] | None = None, cache: dict | None = None) -> PulseSetFit:
     """Fit R0 and *n_rc* RC pairs to a whole pulse set (see the module docstring).
 
     Parameters
@@ -257,26 +300,24 @@ def fit_pulse_set(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarr
         a pair these data cannot identify takes its neighbours' values, the rest is fitted.
     r0_fixed_ohm : float, optional
         R0 held at this value (ohm).
+    exclude_spans : list of (int, int), optional
+        Rows simulated but left out of the residual: steps where the cycler held the voltage
+        (CV, a pulse clamped at a voltage limit), whose voltage says nothing about the cell.
+    cache : dict, optional
+        Keeps the set's prepared samples between calls on the same set (different pair
+        counts, held values): pass the same dict each time.
     """
     if n_rc not in (1, 2, 3):
         raise DataError(f"n_rc must be 1, 2 or 3, got {n_rc!r}")
-    t = np.asarray(time_s, float) - float(time_s[0])
-    v = np.asarray(voltage_V, float)
-    ocv = np.asarray(ocv_V, float)
-    i = np.asarray(current_A, float).copy()
-    if const_spans:
-        for a, b in const_spans:
-            if b > a:
-                i[a:b] = np.median(i[a:b])
-    c = interval_current(t, i, np.asarray([] if boundary_rows is None else boundary_rows, int))
-    span = float(np.ptp(np.concatenate(([0.0], c)))) or 1.0
-    t_ch, d_i = _changes(t, c, 1e-3 * span)
-    if t_ch.size == 0:
-        raise DataError("the pulse set carries no current step")
-    segs = segments or []
-    dts = [s["dt_edge_s"] for s in segs if np.isfinite(s.get("dt_edge_s", np.nan)) and s["dt_edge_s"] > 0]
-    dt_min = min(dts) if dts else float(np.median(np.diff(t)))
-    lo = tau_min_s if tau_min_s is not None else 3.0 * dt_min
+    pre = cache.get("pre") if cache is not None else None
+    if pre is None:
+        pre = _prepare(time_s, current_A, voltage_V, ocv_V, boundary_rows, const_spans, segments, exclude_spans,
+                       charge_fraction, ocv_knots, ocv_free_end, pulse_rows, per_segment, uniform)
+        if cache is not None:
+            cache["pre"] = pre
+    t, v, ocv, i, t_ch, d_i, span, segs, dt_min, idx, ev, x = (pre[k] for k in (
+        "t", "v", "ocv", "i", "t_ch", "d_i", "span", "segs", "dt_min", "idx", "ev", "x"))
+    lo = tau_min_s if tau_min_s is not None else MIN_SAMPLES_PER_TAU * dt_min
     hi = tau_max_s if tau_max_s is not None else float(t[-1])
     if not hi > 1.5 * lo:
         raise DataError(f"pulse set of {t[-1]:.4g} s sampled every {dt_min:.3g} s cannot identify a time constant")
@@ -284,18 +325,12 @@ def fit_pulse_set(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarr
     rfix = list(r_fixed_ohm) if r_fixed_ohm is not None else [None] * n_rc
     free_t = [k for k in range(n_rc) if tfix[k] is None]
     free_r = [k for k in range(n_rc) if rfix[k] is None]
-    edges_t = t[np.asarray([] if boundary_rows is None else boundary_rows, int).clip(1, t.size - 1) - 1] \
-        if boundary_rows is not None and len(boundary_rows) else t_ch
-    idx = _decimate(t, np.unique(np.concatenate((edges_t, t_ch[np.abs(d_i) > 0.1 * span]))), per_segment, uniform)
-    te, ve, oe, ie = t[idx], v[idx], ocv[idx], i[idx]
-    lag = change_lag(te, t_ch)
+    te, ve, oe, ie, lag, H = (pre[k] for k in ("te", "ve", "oe", "ie", "lag", "H"))
     y0 = ve - oe
     if r0_fixed_ohm is not None:
         # the R0 column then fits a deviation from the given value, pinned by a stiff prior row
         y0 = y0 - float(r0_fixed_ohm) * ie
-    m_k = int(ocv_knots) if charge_fraction is not None and ocv_knots else 0
-    x = np.clip(np.asarray(charge_fraction, float), 0.0, 1.0) if m_k else None
-    H = hat_basis(x[idx], m_k, ocv_free_end) if m_k else np.zeros((idx.size, 0))
+    m_k = pre["m_k"]
     n_h = H.shape[1]
     nf = 1 + n_h
     nl = nf + len(free_r)
@@ -324,12 +359,19 @@ def fit_pulse_set(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarr
         tau[free_t] = np.exp(u)
         return tau
 
+    nfix = F.shape[1]
+    G = np.zeros((nl, nl))
+    G[:nfix, :nfix] = Gff
+
     def solve(tau):
         phi = [rc_basis(te, t_ch, d_i, tk, lag) for tk in tau]
         y = y0 - sum((rfix[k] * phi[k] for k in range(n_rc) if rfix[k] is not None), np.zeros(y0.size))
         Phi = np.column_stack([phi[k] for k in free_r]) if free_r else np.zeros((y.size, 0))
         # normal equations, the fixed columns' Gram matrix precomputed (prior rows touch them only)
-        G = np.block([[Gff, F.T @ Phi], [Phi.T @ F, Phi.T @ Phi]])
+        FP = F.T @ Phi
+        G[:nfix, nfix:] = FP
+        G[nfix:, :nfix] = FP.T
+        G[nfix:, nfix:] = Phi.T @ Phi
         g = np.concatenate((F.T @ y, Phi.T @ y))
         sc = np.maximum(np.sqrt(np.diag(G)), 1e-300)
         try:
@@ -362,9 +404,18 @@ def fit_pulse_set(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarr
         return 0.0 if u_ref is None or u_ref.size != n_rc else \
             float(np.sum((w_prior * (np.log(np.sort(tau)) - u_ref)) ** 2))
 
+    cache: dict[bytes, tuple] = {}
+
+    def evaluate(u):
+        key = np.asarray(u, float).tobytes()
+        if key not in cache:
+            cache.clear()
+            tau = full_tau(u)
+            cache[key] = (tau,) + solve(tau)
+        return cache[key]
+
     def resid(u):
-        tau = full_tau(u)
-        coef, _, A, y = solve(tau)
+        tau, coef, _, A, y = evaluate(u)
         out = np.concatenate((A @ coef - y, P @ coef))
         if u_ref is not None and u_ref.size == n_rc:
             out = np.concatenate((out, w_prior * (np.log(np.sort(tau)) - u_ref)))
@@ -469,18 +520,18 @@ def fit_pulse_set(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarr
         why["r0"] = "held at the value of the current edges"
     elif not identified["r0"]:
         why["r0"] = "no clean current edge in the set"
-    # ---- every sample
-    full = i * r0 + ocv
-    for a0 in range(0, t.size, 20000):
-        lag_f = change_lag(t[a0:a0 + 20000], t_ch)
-        for k in range(n_rc):
-            full[a0:a0 + 20000] += r[k] * rc_basis(t[a0:a0 + 20000], t_ch, d_i, tau[k], lag_f)
-    if m_k:
-        full = full + hat_basis(x, m_k, ocv_free_end) @ beta
-    err = v - full
-    rmse = float(np.sqrt(np.mean(err ** 2)) * 1e3)
+    # ---- the residual over the set: every pulse row and up to 4000 others, evenly spaced
     pr = int(pulse_rows) if pulse_rows else 0
-    rmse_p = float(np.sqrt(np.mean(err[:pr] ** 2)) * 1e3) if pr > 1 else np.nan
+    full = i[ev] * r0 + ocv[ev]
+    lag_f = pre["lag_ev"]
+    for k in range(n_rc):
+        full += r[k] * rc_basis(t[ev], t_ch, d_i, tau[k], lag_f)
+    if m_k:
+        full = full + pre["H_ev"] @ beta
+    err = v[ev] - full
+    rmse = float(np.sqrt(np.mean(err ** 2)) * 1e3)
+    in_p = ev < pr
+    rmse_p = float(np.sqrt(np.mean(err[in_p] ** 2)) * 1e3) if in_p.sum() > 1 else np.nan
     rss = max(float(res @ res), 1e-30)
     k_eff = npar + n_h
     aic = npts * np.log(rss / npts) + 2 * k_eff
@@ -494,7 +545,7 @@ def fit_pulse_set(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarr
                        ocv_knots_V=np.concatenate(([0.0], beta, [] if ocv_free_end else [0.0])),
                        stderr=se, correl=correl, identified=identified, why=why, at_bound=at_b, rmse_mV=rmse,
                        rmse_pulses_mV=rmse_p, aic=float(aic), bic=float(bic), n_points=npts,
-                       tau_bounds_s=(float(lo), float(hi)), success=ok, message=msg, residuals_V=err,
+                       tau_bounds_s=(float(lo), float(hi)), success=ok, message=msg, residuals_V=err, residual_rows=ev,
                        fixed=sorted(fixed))
 
 

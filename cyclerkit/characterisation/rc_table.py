@@ -90,6 +90,24 @@ def _all_pairs(c: pd.DataFrame, n_rc: int, what: str = "identified") -> np.ndarr
     return np.all([c[f"pair{k}_{what}"].to_numpy(bool) for k in range(1, n_rc + 1)], axis=0)
 
 
+def _relaxation_misses_pulses(sets: pd.DataFrame | None) -> str | None:
+    """Why the relaxation fits do not describe the pulse sets (their RMSE over the sets' pulses
+    more than 1.25 x + 0.3 mV that of the sets' own fits, median over the sets), else None."""
+    if sets is None or "rmse_pulses_relaxation_mV" not in sets.columns:
+        return None
+    a = sets["rmse_pulses_relaxation_mV"].to_numpy(float)
+    b = sets["rmse_pulses_mV"].to_numpy(float)
+    if not np.isfinite(a).any() or not np.isfinite(b).any():
+        a, b = sets["rmse_relaxation_mV"].to_numpy(float), sets["rmse_mV"].to_numpy(float)
+    ok = np.isfinite(a) & np.isfinite(b)
+    if ok.sum() < 3:
+        return None
+    ma, mb = float(np.median(a[ok])), float(np.median(b[ok]))
+    if ma <= 1.25 * mb + 0.3:
+        return None
+    return f"median RMSE over the pulse sets {ma:.2f} mV with the relaxation fits, {mb:.2f} mV with the set fits"
+
+
 def choose_family(test: TestAnalysis, n_rc: int) -> tuple[pd.DataFrame | None, str]:
     """Candidate fits of the family the table's RC pairs come from, and why.
 
@@ -100,8 +118,15 @@ def choose_family(test: TestAnalysis, n_rc: int) -> tuple[pd.DataFrame | None, s
     sets = _set_candidates(getattr(test, "set_fits", None), n_rc)
     n_rel = int(_all_pairs(rel, n_rc).sum()) if rel is not None else 0
     n_set = int(_all_pairs(sets, n_rc).sum()) if sets is not None else 0
-    if rel is not None and n_rel >= 3 and n_rel >= n_set:
-        return rel, f"relaxation fits identify all {n_rc} pair(s) at {n_rel} rests"
+    if rel is not None and n_rel >= 3 and n_rel >= 0.75 * n_set:
+        worse = _relaxation_misses_pulses(sets)
+        if worse is None:
+            return rel, f"relaxation fits identify all {n_rc} pair(s) at {n_rel} rests"
+        n_use = int(_all_pairs(sets, n_rc, "usable").sum()) if sets is not None else 0
+        if n_use < 3:
+            return rel, f"relaxation fits identify all {n_rc} pair(s) at {n_rel} rests ({worse})"
+        return sets, f"pulse-set fits identify all {n_rc} pair(s) at {n_set} sets; the single rests' fits " \
+                     f"do not describe the pulses: {worse}"
     if sets is not None and n_set >= 1:
         return sets, f"pulse-set fits identify all {n_rc} pair(s) at {n_set} sets (single rests at {n_rel})"
     if rel is None and sets is None:

@@ -196,6 +196,10 @@ def parameters_dict(result: CharacterisationResult, *, include_validation: bool 
                              "ea_stderr_J_per_mol": _jnum(f.ea_stderr_J_per_mol)}
                          for e, f in result.arrhenius.items()},
         }
+    from .current import combined_factors
+    cd = combined_factors([t for t in result.tests if t.table is not None], np.asarray(result.soc_grid, float), n)
+    if cd:
+        out["current_dependence"] = cd
     th = result.thermal
     out["thermal"] = {"heat_capacity_J_per_K": _jnum(th.heat_capacity_J_per_K) if th.identifiable else None,
                       "thermal_resistance_K_per_W": _jnum(th.thermal_resistance_K_per_W) if th.identifiable

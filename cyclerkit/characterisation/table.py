@@ -164,7 +164,7 @@ def _fill_from_pulse_sets(out: pd.DataFrame, test: TestAnalysis, grid: np.ndarra
     done = np.zeros(grid.size, bool)
     # where sets overlap (the record's first and last discharges into the cut-off, whose SOC
     # the coulomb count places a little apart), the set closed by measured rests wins
-    rank = {"closed": 0, "open_start": 1, "open_end": 2}
+    rank = {"closed": 0, "after_gap": 0, "open_start": 1, "open_end": 2}
     for c in sorted(getattr(test, "set_ocv_curves", []) or [], key=lambda c: rank.get(c.get("kind"), 3)):
         s, v = c["soc"], c["ocv_V"]
         m = (grid >= s.min() - 1e-9) & (grid <= s.max() + 1e-9) & ~done
@@ -314,8 +314,12 @@ def _r0_from_pulse_sets(out: pd.DataFrame, test: TestAnalysis, grid: np.ndarray,
     sets = getattr(test, "set_fits", None)
     if getattr(test, "rc_family", "") != "pulse-set fits" or sets is None or "r0_identified" not in sets.columns:
         return
-    ok = sets["r0_identified"].astype(bool).to_numpy() & \
-        (sets["r0_ohm"].between(r0_edges / 1.5, r0_edges * 1.5)).to_numpy()
+    # every set whose pairs the table uses (its R0 identified, or held at the edges' value by
+    # the fit, which then fitted its pairs to it) and within a factor 1.5 of the edges
+    ok = np.isfinite(sets["r0_ohm"].to_numpy(float)) & \
+        (sets["r0_ohm"].between(r0_edges / 2.5, r0_edges * 2.5)).to_numpy()
+    if "kind" in sets.columns:
+        ok &= (sets["kind"].astype(str) != "open_start").to_numpy()
     if ok.sum() < 2:
         return
     use = sets[ok]

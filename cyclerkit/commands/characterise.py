@@ -37,6 +37,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--require-arrhenius", action="store_true",
                    help="fail unless an activation energy can be fitted (needs >= 2 temperatures)")
     p.add_argument("--no-plots", action="store_true", help="do not write PNG plots")
+    p.add_argument("--arx", action="store_true",
+                   help="also identify each pulse/rest by linear ARX least squares (the paper's method) and "
+                        "compare it with the lmfit fits; unreliable on coarsely logged or 1 mV-resolution data")
 
 
 def _is_glob(text: str) -> bool:
@@ -95,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
         result = characterise(_inputs(args), capacity_Ah=args.capacity_Ah, temperatures_C=args.temperature,
                               soc0=args.soc0,
                               n_rc=args.rc, soc_grid=grid, partial=args.partial, tz=args.tz,
-                              require_arrhenius=args.require_arrhenius, progress=bar)
+                              require_arrhenius=args.require_arrhenius, arx=args.arx, progress=bar)
     with output_folder(out, no_clobber=args.no_clobber, command="characterise") as tmp:
         written = result.write(tmp)
         if not args.no_plots:

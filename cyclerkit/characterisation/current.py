@@ -1,0 +1,281 @@
+"""Current dependence of the resistances, from tests that pulse at several C-rates per SOC.
+
+An HPPC that pulses at several currents at each SOC level (the Panasonic
+18650PF: 0.5, 1, 2, 4 and 6 C) shows resistances that fall with the current
+(charge transfer follows Butler-Volmer, ``eta = (R T / alpha F) asinh(I / 2
+i0)``: its slope, the resistance, falls as ``|I|`` grows) and, at high
+current, a slow pair that the short rests after the largest pulses no longer
+resolve.  A linear ECM fitted to all of them at once follows none.
+
+:func:`current_dependence` groups the fits of one test by *level* (the pulses
+between two SOC moves) and by C-rate class, takes the pulses of the lowest
+class as the table's values and, per element (R0 from the current edges, R1
+.. Rn from the RC fits that identify them), the median over the levels of the
+ratio of each class's value to the lowest class's at the same level: the
+factor ``f(|I| / C)`` that :class:`cyclerkit.cell.model.CellModel` applies
+(``current_dependence`` in ``parameters.json``, linear in C-rate, 1 at the
+lowest class, clamped beyond the measured classes).  :func:`reference_only`
+keeps the lowest class's points for the tables.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+import pandas as pd
+
+from .analysis import TestAnalysis
+
+#: Two C-rates within this ratio are one class.
+CLASS_RATIO = 1.25
+
+
+@dataclass
+class CurrentDependence:
+    """Current dependence found in one test.
+
+    Attributes
+    ----------
+    c_rate : ndarray
+        C-rate classes (|I| / capacity, 1/h), ascending; the first is the tables' reference.
+    factor : dict of str -> ndarray
+        Per element (``r0``, ``r1``, ...), the factor at each class (1 at the first); NaN where
+        no level identified the element at that class.
+    n_levels : dict of str -> ndarray
+        Levels (SOC points) each factor was measured at.
+    spread : dict of str -> ndarray
+        Median absolute deviation of the per-level ratios.
+    by_soc : dict of str -> list of (ndarray, ndarray)
+        Per element and class, the SOC of each level and its ratio (the factor along SOC:
+        charge transfer is slower, and more non-linear, towards the ends of the SOC range).
+    notes : list of str
+    """
+
+    c_rate: np.ndarray
+    factor: dict[str, np.ndarray]
+    n_levels: dict[str, np.ndarray]
+    spread: dict[str, np.ndarray]
+    by_soc: dict[str, list] = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+
+
+def level_of_step(steps: pd.DataFrame) -> np.ndarray:
+    """Level number of every step: a new level starts after a SOC move (a CC or CV step) or a
+    logging gap that moved charge."""
+    kinds = steps["kind"].astype(str).to_numpy()
+    move = np.char.startswith(kinds.astype(str), "cc_") | np.char.startswith(kinds.astype(str), "cv_")
+    gap = steps["gap_before"].to_numpy(bool) if "gap_before" in steps.columns else np.zeros(len(kinds), bool)
+    return np.cumsum(move | gap)
+
+
+def c_rate_classes(c: np.ndarray) -> np.ndarray:
+    """Class centres of the C-rates *c* (geometric means of runs within :data:`CLASS_RATIO`)."""
+    c = np.sort(np.asarray(c, float)[np.isfinite(c) & (np.asarray(c, float) > 0)])
+    if not c.size:
+        return c
+    out, run = [], [c[0]]
+    for x in c[1:]:
+        if x <= run[0] * CLASS_RATIO:
+            run.append(x)
+        else:
+            out.append(float(np.exp(np.mean(np.log(run)))))
+            run = [x]
+    out.append(float(np.exp(np.mean(np.log(run)))))
+    return np.asarray(out)
+
+
+def _class_of(c: np.ndarray, classes: np.ndarray) -> np.ndarray:
+    return np.argmin(np.abs(np.log(np.maximum(c, 1e-12))[:, None] - np.log(classes)[None, :]), axis=1)
+
+
+def _set_points(test: TestAnalysis, n_rc: int) -> dict[str, pd.DataFrame]:
+    """Per element, (step, c_rate, value) from the pulse-set fits."""
+    sets = test.set_fits
+    out: dict[str, pd.DataFrame] = {}
+    if sets is None or not len(sets) or "c_rate" not in sets.columns:
+        return out
+    sets = sets[sets["kind"].astype(str) != "open_start"] if "kind" in sets.columns else sets
+    ab = [{x for x in str(a or "").split(",") if x} for a in sets.get("at_bound", pd.Series([""] * len(sets)))]
+    for e in ["r0"] + [f"r{k}" for k in range(1, n_rc + 1)]:
+        col = f"{e}_ohm"
+        if col not in sets.columns:
+            continue
+        # a resistance the set's data fix, also where its time constant was held at the
+        # neighbours' (the table keeps the reference's time constants at every current)
+        ok = np.isfinite(sets[col].to_numpy(float)) & (sets[col].to_numpy(float) > 0)
+        if e != "r0":
+            ok &= np.array([not ({e, f"tau{e[1:]}"} & a) for a in ab])
+        g = sets[ok]
+        out[e] = pd.DataFrame({"step": g["first_step"].astype(int), "c": g["c_rate"].to_numpy(float),
+                               "value": g[col].to_numpy(float), "soc": g["soc"].to_numpy(float),
+                               "closed": (g["kind"].astype(str) == "closed").to_numpy()
+                               if "kind" in g.columns else np.ones(len(g), bool)})
+    return out
+
+
+def _points(test: TestAnalysis, n_rc: int, capacity_Ah: float, source: str = "relaxation") -> dict[str, pd.DataFrame]:
+    """Per element, (step, level, c_rate, value) of every measurement the test identified: R0 at
+    the current edges and R1.. from the relaxation fits, or (*source* ``"sets"``) everything
+    from the pulse-set fits."""
+    lev = level_of_step(test.steps)
+    pos = {int(s): k for k, s in enumerate(test.steps["step"].astype(int))}
+    if source == "sets":
+        out = _set_points(test, n_rc)
+        for d in out.values():
+            d["level"] = [int(lev[pos[s]]) if s in pos else -1 for s in d["step"]]
+        return out
+    out: dict[str, pd.DataFrame] = {}
+    r0 = test.r0_points
+    if r0 is not None and len(r0):
+        p = r0[(r0["edge"] == "on") & np.isfinite(r0["r0_ohm"].to_numpy(float)) & (r0["r0_ohm"] > 0)]
+        out["r0"] = pd.DataFrame({"step": p["step"].astype(int), "c": np.abs(p["current_A"].to_numpy(float)) / capacity_Ah,
+                                  "value": p["r0_ohm"].to_numpy(float), "soc": p["soc"].to_numpy(float)})
+    f = test.rc_fits
+    if f is not None and len(f):
+        ab = [{x for x in str(a or "").split(",") if x} for a in f["at_bound"].fillna("")]
+        for k in range(1, n_rc + 1):
+            ok = np.array([not ({f"r{k}", f"tau{k}"} & a) for a in ab]) & np.isfinite(f[f"r{k}_ohm"].to_numpy(float))
+            se = f.get(f"r{k}_stderr_ohm", pd.Series(np.nan, index=f.index)).to_numpy(float)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                ok &= se / f[f"r{k}_ohm"].to_numpy(float) <= 0.5
+            g = f[ok]
+            # the rest after the pulse: the level is that of the pulse (the step before the rest)
+            out[f"r{k}"] = pd.DataFrame({"step": g["step"].astype(int) - 1,
+                                         "c": np.abs(g["pulse_current_A"].to_numpy(float)) / capacity_Ah,
+                                         "value": g[f"r{k}_ohm"].to_numpy(float), "soc": g["soc"].to_numpy(float)})
+    for e, d in out.items():
+        d["level"] = [int(lev[pos[s]]) if s in pos else -1 for s in d["step"]]
+    return out
+
+
+def current_dependence(test: TestAnalysis, n_rc: int, capacity_Ah: float, *, min_levels: int = 3
+                       ) -> CurrentDependence | None:
+    """Current dependence of *test* (module docstring), or None where the test does not pulse at
+    two or more C-rate classes (a factor of two apart at least) at *min_levels* levels."""
+    if test.steps is None or test.r0_points is None:
+        return None
+    pts = _points(test, n_rc, capacity_Ah)
+    if "r0" not in pts or not len(pts["r0"]):
+        return None
+    classes = c_rate_classes(pts["r0"]["c"].to_numpy())
+    if classes.size < 2 or classes[-1] < 2 * classes[0]:
+        return None
+    # the pulse-set fits where they fit the elements at enough levels: the decomposition the
+    # tables will hold (R0 with its pairs).  The reference class is then the lowest whose sets
+    # start from a long rest at enough levels (a pulse after a logging gap may start unrelaxed);
+    # classes below it are simulated with its values.
+    sp = _points(test, n_rc, capacity_Ah, "sets")
+    source = "edges and relaxation fits"
+    if "r0" in sp and len(sp["r0"]):
+        cls_s = _class_of(sp["r0"]["c"].to_numpy(), classes)
+        closed = sp["r0"]["closed"].to_numpy(bool)
+        good = [c for c in range(classes.size) if sp["r0"][(cls_s == c) & closed]["level"].nunique() >= min_levels]
+        if good and classes.size - good[0] >= 2:
+            classes = classes[good[0]:]
+            pts, source = sp, "pulse-set fits"
+    factor, n_lev, spread, by_soc = {}, {}, {}, {}
+    for e, d in pts.items():
+        d = d[(d["level"] >= 0) & (d["c"].to_numpy(float) > classes[0] / CLASS_RATIO)].copy()
+        d["cls"] = _class_of(d["c"].to_numpy(), classes)
+        ratios: list[list[float]] = [[] for _ in classes]
+        socs: list[list[float]] = [[] for _ in classes]
+        for _, g in d.groupby("level"):
+            ref = g[g["cls"] == 0]
+            if not len(ref):
+                continue
+            base = float(np.median(ref["value"]))
+            for cls, gg in g.groupby("cls"):
+                ratios[int(cls)].append(float(np.median(gg["value"])) / base)
+                socs[int(cls)].append(float(np.median(ref["soc"])))
+        f = np.array([np.median(x) if len(x) else np.nan for x in ratios])
+        n = np.array([len(x) for x in ratios])
+        mad = np.array([np.median(np.abs(np.asarray(x) - np.median(x))) if len(x) else np.nan for x in ratios])
+        f[0] = 1.0
+        f[n < min_levels] = np.nan
+        f[0] = 1.0
+        if np.isfinite(f[1:]).any():
+            factor[e], n_lev[e], spread[e] = f, n, mad
+            by_soc[e] = [(np.asarray(sv), np.asarray(rv)) for sv, rv in zip(socs, ratios)]
+    if "r0" not in factor and not factor:
+        return None
+    notes = [f"{test.label}: pulses at {classes.size} C-rates ({', '.join(f'{c:.2g}' for c in classes)} C): "
+             f"tables at the lowest, current factors ({source}) " +
+             "; ".join(f"{e.upper()} " + " / ".join("n/a" if not np.isfinite(x) else f"{x:.2f}" for x in f)
+                       for e, f in factor.items())]
+    return CurrentDependence(classes, factor, n_lev, spread, by_soc, notes)
+
+
+def reference_only(test: TestAnalysis, cd: CurrentDependence, capacity_Ah: float) -> None:
+    """Keep only the lowest C-rate class's points in *test*'s R0 points, RC fits and pulse-set
+    fits (in place; the others stay in ``*_all``): the tables hold the reference current's
+    values, the factors the rest."""
+    lo, hi = cd.c_rate[0] / CLASS_RATIO, cd.c_rate[0] * CLASS_RATIO
+
+    def ref(c):
+        c = np.abs(np.asarray(c, float))
+        return (c >= lo) & (c <= hi)
+    if test.r0_points is not None and len(test.r0_points):
+        p = test.r0_points
+        test.r0_points_all = p
+        test.r0_points = p[ref(p["current_A"].to_numpy(float) / capacity_Ah)].reset_index(drop=True)
+    f = test.rc_fits
+    if f is not None and len(f) and "pulse_current_A" in f.columns:
+        test.rc_fits_all = f
+        test.rc_fits = f[ref(f["pulse_current_A"].to_numpy(float) / capacity_Ah)].reset_index(drop=True)
+    sets = test.set_fits
+    if sets is not None and len(sets) and "c_rate" in sets.columns:
+        test.set_fits_all = sets
+        test.set_fits = sets[ref(sets["c_rate"].to_numpy(float))].reset_index(drop=True)
+
+
+def combined_factors(tests: list[TestAnalysis], grid: np.ndarray, n_rc: int) -> dict[str, dict] | None:
+    """The ``current_dependence`` block of parameters.json from each test's
+    :class:`CurrentDependence` (``test.current``): one C-rate axis (the union of the classes),
+    factors ``[n_tests][n_soc][n_c_rate]`` (constant along SOC; a test without a measured
+    factor at a class holds its nearest measured one, a test without current dependence 1)."""
+    have = [t.current for t in tests if getattr(t, "current", None) is not None]
+    if not have:
+        return None
+    axis = c_rate_classes(np.concatenate([c.c_rate for c in have]))
+    if axis.size < 2:
+        return None
+    out = {}
+    for e in ["r0"] + [f"r{k}" for k in range(1, n_rc + 1)]:
+        rows = []
+        any_e = False
+        for t in tests:
+            cd = getattr(t, "current", None)
+            f = np.ones((grid.size, axis.size))
+            if cd is not None and e in cd.factor:
+                f = _factor_on_grid(cd, e, axis, grid)
+                any_e = any_e or f is not None
+                f = np.ones((grid.size, axis.size)) if f is None else f
+            rows.append(f)
+        if any_e:
+            out[e] = {"c_rate": [float(x) for x in axis],
+                      "factor": [[[float(x) for x in row] for row in per_t] for per_t in rows]}
+    return out or None
+
+
+def _factor_on_grid(cd: CurrentDependence, e: str, axis: np.ndarray, grid: np.ndarray) -> np.ndarray | None:
+    """(n_soc, n_axis) factor of element *e*: per class, the levels' ratios along SOC (a running
+    median over three levels, linear between them, held beyond) where the class was measured
+    at three or more levels, else the class's median; between the test's classes linear in log
+    C-rate, held beyond; 1 at the first axis point."""
+    ok = np.isfinite(cd.factor[e])
+    if ok.sum() < 2:
+        return None
+    cols = []
+    for j in np.flatnonzero(ok):
+        sv, rv = cd.by_soc[e][j] if e in cd.by_soc else (np.zeros(0), np.zeros(0))
+        if j == 0 or sv.size < 3:
+            cols.append(np.full(grid.size, cd.factor[e][j] if j else 1.0))
+            continue
+        o = np.argsort(sv)
+        sv, rv = sv[o], rv[o]
+        sm = np.array([np.median(rv[max(0, i - 1):i + 2]) for i in range(rv.size)])
+        cols.append(np.interp(grid, sv, sm))
+    cols = np.column_stack(cols)                          # (n_soc, n_measured classes)
+    lc = np.log(cd.c_rate[ok])
+    f = np.column_stack([np.array([np.interp(np.log(a), lc, cols[i]) for i in range(grid.size)]) for a in axis])
+    return f / f[:, :1]
