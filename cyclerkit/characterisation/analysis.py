@@ -85,6 +85,8 @@ class TestAnalysis:
     #: current dependence found in this test (:class:`.current.CurrentDependence`), else None; the
     #: tables then hold the lowest C-rate's points and ``*_all`` keep every point
     current: Any = None
+    #: per analysed rest: measured, model-as-measured and analytic bandwidth (:mod:`.bandwidth`)
+    rest_bandwidths: pd.DataFrame | None = None
     r0_points_all: pd.DataFrame | None = None
     rc_fits_all: pd.DataFrame | None = None
     set_fits_all: pd.DataFrame | None = None

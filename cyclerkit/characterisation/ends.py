@@ -173,8 +173,9 @@ def common_capacity(tests: list[TestAnalysis], capacity_Ah: float | None, t_ref_
     if ref not in measured and measured:
         # the efficiency is the cell's: measured in another test, it still counts the charge here
         eta = float(np.median([t.capacity.coulombic_efficiency for t in measured]))
-        flags.append(f"coulombic efficiency {eta:.4f} from the full cycle(s) of the "
-                     f"{', '.join(t.label for t in measured)} test(s)")
+        flags.append(f"coulombic efficiency {eta:.4f} (charge counted in / out over a full cycle of the "
+                     f"{', '.join(t.label for t in measured)} test(s)) applied to the charge of every test, so "
+                     "that coulomb counting does not drift between the record's empty and full states")
     return float(ref.capacity.capacity_Ah), eta
 
 
@@ -205,16 +206,21 @@ def anchor_voltage_limits(tests: list[TestAnalysis], cap: float, user_capacity: 
         v_max = float(np.median(cv))
     ends = {id(t): voltage_limit_ends(t, v_min, v_max) for t in have}
     new_cap = cap
+    not_anchored = None
     if not user_capacity:
         ref = min(have, key=lambda t: abs(t.temperature_C - t_ref_C))
         e = ends[id(ref)]
         if e.s_lo is not None and e.s_hi is not None and e.s_hi > e.s_lo:
             new_cap = cap * (e.s_hi - e.s_lo)
-            flags.append(f"capacity {new_cap:.4g} Ah between the OCV limits {v_min:.3f} / {v_max:.3f} V "
-                         f"({ref.label} test; the counted full discharge gave {cap:.4g} Ah)")
+            flags.append(f"capacity {new_cap:.4g} Ah: the charge between the states where the OCV reaches "
+                         f"{v_min:.3f} / {v_max:.3f} V ({ref.label} test; its counted full discharge gave "
+                         f"{cap:.4g} Ah, which stops short of them by the over-potential at the test current). "
+                         "The OCV table itself ends at the measured rests. Give --capacity-Ah to use the rated value")
         else:
-            flags.append(f"capacity not re-anchored at the OCV limits ({'; '.join(e.notes)}): "
-                         f"{cap:.4g} Ah from the counted discharge")
+            not_anchored = (f"capacity {cap:.4g} Ah from the counted full discharge of the {ref.label} test, not "
+                         f"extended to the OCV limits ({'; '.join(e.notes)}): SOC 0 and 1 are the test's own "
+                         "empty and full states. A rest after the discharge to the cut-off would place SOC 0 "
+                         "where the relaxed voltage is the cut-off; --capacity-Ah overrides")
     for t in have:
         e = ends[id(t)]
         top = e.s_hi if e.s_hi is not None else 1.0
@@ -231,7 +237,9 @@ def anchor_voltage_limits(tests: list[TestAnalysis], cap: float, user_capacity: 
         t.ocv_points = t.ocv_points.copy()
         t.ocv_points["soc"] = 1.0 - (top - t.ocv_points["soc"].to_numpy(float)) * cap / new_cap
         if e.s_hi is None:
-            t.flags.append(f"{t.label}: SOC 1 left at the end of the CV charge ({'; '.join(e.notes)})")
+            t.flags.append(f"{t.label}: SOC 1 is the end of the CV charge ({'; '.join(e.notes)}): a rest after "
+                           "the full charge would let it be placed where the relaxed voltage is the upper limit")
+    grown = False
     if not user_capacity and new_cap == cap:
         # no OCV anchor at the bottom: SOC 0 is the deepest state any test reached (a test
         # that starts or ends below the reference's loaded cut-off would leave the tables)
@@ -241,7 +249,11 @@ def anchor_voltage_limits(tests: list[TestAnalysis], cap: float, user_capacity: 
             for t in have:
                 t.soc = 1.0 - (1.0 - t.soc) / grow
                 t.ocv_points["soc"] = 1.0 - (1.0 - t.ocv_points["soc"].to_numpy(float)) / grow
-            flags.append(f"capacity {cap * grow:.4g} Ah: SOC 0 put at the deepest discharge of the tests "
-                         f"({cap:.4g} Ah counted in the reference test ended {-lo * cap:.3g} Ah higher)")
+            flags.append(f"capacity {cap * grow:.4g} Ah: SOC 0 is the deepest discharge reached in any of the "
+                         f"tests; the reference test's counted full discharge ({cap:.4g} Ah) ends "
+                         f"{-lo * cap:.3g} Ah above it. All tests then share one SOC scale; --capacity-Ah overrides")
             new_cap = cap * grow
+            grown = True
+    if not grown and not user_capacity and not_anchored:
+        flags.append(not_anchored)
     return new_cap

@@ -261,6 +261,10 @@ def _fill_from_neighbours(fits: dict[int, PulseSetFit], socs: dict[int, float], 
             # the held pairs' resistances are not identified either: hold them too
             g = refit(k, tau_fix, [r_at(sv, j) if j in bad else None for j in range(n_rc)], r0_fix) or g
         if bounded or g.rmse_mV <= 1.5 * f.rmse_mV + 0.2:
+            # keep why the set's own fit could not identify what is now held
+            for nm in g.fixed:
+                if nm in f.why:
+                    g.why[nm] = f"{f.why[nm]}; held at the neighbouring SOC points' value"
             out[k] = g
     return out
 

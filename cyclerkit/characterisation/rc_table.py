@@ -215,13 +215,30 @@ def rc_pair_columns(out: pd.DataFrame, test: TestAnalysis, grid: np.ndarray, n_r
     n_bad = int((~ident_all).sum())
     if n_bad:
         held = ~use_all
+        reasons = sorted({r for r in (_why(cand, j) for j in np.flatnonzero(~ident_all)) if r})
         test.flags.append(
-            f"{test.label}: RC pairs not identified at {n_bad} of {len(cand)} {cand['family'].iloc[0]} "
-            f"(SOC {', '.join(f'{x:.2f}' for x in s_all[~ident_all])}; " +
-            (f"{int(held.sum())} interpolated from the neighbouring SOC points, " if held.any() else "") +
-            f"{int((~ident_all & use_all).sum())} kept as fitted because no neighbour describes them better); "
-            "tables mark them in rc_interpolated")
+            f"{test.label}: RC pairs not identified by the data at {n_bad} of {len(cand)} {cand['family'].iloc[0]} "
+            f"(SOC {', '.join(f'{x:.2f}' for x in s_all[~ident_all])}): " + ("; ".join(reasons[:3]) or "see why") +
+            ". There the table " + (f"interpolates from the neighbouring SOC points ({int(held.sum())})" if held.any()
+                                    else "") + (" and " if held.any() and (~ident_all & use_all).any() else "") +
+            (f"keeps the set's own values where no neighbour describes it as well ({int((~ident_all & use_all).sum())})"
+             if (~ident_all & use_all).any() else "") +
+            "; the rows are marked in rc_interpolated. A rest of at least two time constants after those pulses, "
+            "logged three times per time constant after its edge, would identify them")
     return ext
+
+
+def _why(cand: pd.DataFrame, j: int) -> str:
+    """The first reason a candidate fit's time constants are not identified ('' if none given)."""
+    import re
+    w = str(cand["why"].iloc[j]) if "why" in cand.columns else ""
+    for part in re.split(r"; (?=(?:tau\d|r\d+): )", w):
+        if part.startswith("tau") and ": " in part:
+            reason = part.split(": ", 1)[1].split("; held at")[0].strip()
+            if reason and not reason.startswith("held at"):
+                return reason
+    ab = str(cand["at_bound"].iloc[j]) if "at_bound" in cand.columns else ""
+    return f"at a bound ({ab})" if ab else ""
 
 
 def _fallback(test: TestAnalysis, cand: pd.DataFrame, k: int, n_rc: int) -> tuple[pd.DataFrame, str, bool]:

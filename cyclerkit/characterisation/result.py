@@ -218,93 +218,9 @@ def _fmt(x, spec=".3g", unit=""):
 
 
 def summary_text(result: CharacterisationResult) -> str:
-    """Readable account of what the data supported and what was flagged (summary.txt)."""
-    L = []
-    L.append(f"cyclerkit characterisation: {len(result.source_files)} file(s), {len(result.tests)} test "
-             f"temperature(s), {result.n_rc}-RC model")
-    L.append(f"capacity {result.capacity_Ah:.4g} Ah, coulombic efficiency {result.coulombic_efficiency:.4f}")
-    for t in result.tests:
-        L.append("")
-        L.append(f"[{t.temperature_C:.1f} degC, {t.temperature_source}] " + ", ".join(Path(f).name for f in t.files))
-        if t.protocol is not None:
-            L.append(f"  protocol: {t.protocol.kind} ({t.protocol.directions}); "
-                     + "; ".join(getattr(t.protocol, 'notes', [])[:2]))
-        if t.capacity is not None:
-            L.append(f"  capacity in this test: {t.capacity.capacity_Ah:.4g} Ah ({t.capacity.method})")
-        tab = t.table
-        if tab is None:
-            L.append("  no table (see flags)")
-            continue
-        npts = lambda df: 0 if df is None else len(df)  # noqa: E731
-        fits = t.rc_fits
-        nb = 0 if fits is None or "at_bound" not in fits.columns else int((fits["at_bound"].fillna("") != "").sum())
-        L.append(f"  {npts(t.ocv_points)} OCV points, {npts(t.r0_points)} R0 edges, {npts(fits)} lmfit RC fits "
-                 f"({nb} with a parameter at a bound), {npts(t.arx_fits)} ARX fits, "
-                 f"{npts(t.spectra)} spectra")
-        ok = np.isfinite(tab["ocv_V"])
-        if ok.any():
-            L.append(f"  OCV {tab['ocv_V'][ok].min():.4f} .. {tab['ocv_V'][ok].max():.4f} V over SOC "
-                     f"{tab['soc'][ok].min():.2f} .. {tab['soc'][ok].max():.2f}; hysteresis median "
-                     f"{_fmt(np.nanmedian(tab['hysteresis_mV']) if np.isfinite(tab['hysteresis_mV']).any() else np.nan, '.2f', ' mV')}")
-        for c, u, sc in (("r0_ohm", "mOhm", 1e3), ("r1_ohm", "mOhm", 1e3), ("tau1_s", "s", 1),
-                         ("r2_ohm", "mOhm", 1e3), ("tau2_s", "s", 1)):
-            if c in tab.columns and np.isfinite(tab[c]).any():
-                x = tab[c].to_numpy(float) * sc
-                i5 = int(np.nanargmin(np.abs(tab["soc"].to_numpy(float) - 0.5)))
-                L.append(f"  {c.split('_')[0]:5s} {np.nanmin(x):.4g} .. {np.nanmax(x):.4g} {u} "
-                         f"(at SOC {tab['soc'].iloc[i5]:.2f}: {_fmt(x[i5], '.4g')})")
-        if np.isfinite(tab["fit_rmse_mV"]).any():
-            L.append(f"  RC fit RMSE median {np.nanmedian(tab['fit_rmse_mV']):.3f} mV, max "
-                     f"{np.nanmax(tab['fit_rmse_mV']):.3f} mV")
-        if "n_rc_supported" in tab.columns and np.isfinite(tab["n_rc_supported"]).any():
-            vals = tab["n_rc_supported"].dropna().astype(int).value_counts().sort_index()
-            L.append("  RC pairs the data supports (BIC): " + ", ".join(
-                f"{'none (every fit hit a bound)' if k == 0 else k}: {v} SOC pts" for k, v in vals.items()))
-        bw = tab["bandwidth_Hz"]
-        if np.isfinite(bw).any():
-            L.append(f"  bandwidth (threshold 0.1) {np.nanmin(bw):.3g} .. {np.nanmax(bw):.3g} Hz -> tau_min "
-                     f"{1 / np.nanmax(bw):.3g} .. {1 / np.nanmin(bw):.3g} s; model "
-                     f"{_fmt(np.nanmin(tab['bandwidth_model_Hz']))} .. {_fmt(np.nanmax(tab['bandwidth_model_Hz']))} Hz")
-        elif t.spectra is not None and len(t.spectra):
-            lim = t.spectra["limit"].value_counts().to_dict()
-            L.append(f"  bandwidth not measurable ({lim})")
-        nab = int((tab["at_bound"] != "").sum())
-        next_ = int(tab["extrapolated"].sum())
-        if nab or next_:
-            L.append(f"  flagged rows: {nab} with a parameter at a bound, {next_} extrapolated")
-        if t.arx_fits is not None and len(t.arx_fits) and fits is not None and len(fits):
-            m = fits.merge(t.arx_fits, on="step", suffixes=("", "_arx"))
-            parts = []
-            for c in ("r1_ohm", "tau1_s", "r2_ohm", "tau2_s"):
-                if f"{c}_arx" in m.columns and len(m):
-                    with np.errstate(all="ignore"):
-                        d = np.abs(m[f"{c}_arx"].to_numpy(float) / m[c].to_numpy(float) - 1)
-                    d = d[np.isfinite(d)]
-                    if d.size:
-                        parts.append(f"{c.split('_')[0]} {100 * np.median(d):.1f} %")
-            if parts:
-                L.append(f"  ARX vs lmfit over {len(m)} rests, median |difference|: " + ", ".join(parts))
-        if t.thermal is not None:
-            L.append("  " + t.thermal.report())
-    L.append("")
-    if result.arrhenius:
-        for e, f in result.arrhenius.items():
-            L.append(f"Arrhenius {e}: Ea = {f.ea_J_per_mol / 1e3:.2f} +- {_fmt(f.ea_stderr_J_per_mol / 1e3, '.2f')} kJ/mol "
-                     f"(Tref {f.t_ref_C:g} degC, {f.n_points} points, rms ln-residual {f.rmse_ln:.3f})")
-    else:
-        L.append("Arrhenius: not fitted (needs tests at two or more temperatures)")
-    L.append(result.thermal.report())
-    if len(result.validation):
-        for r in result.validation.itertuples():
-            L.append(f"validation {Path(r.file).name}: RMSE {r.rmse_mV:.2f} mV, max |error| {r.max_error_mV:.1f} mV "
-                     f"over {r.n_samples} samples; RMSE {_fmt(r.rmse_in_ocv_range_mV, '.2f', ' mV')} within the "
-                     f"measured OCV range (SOC {r.ocv_soc_range}); RMSE {_fmt(r.rmse_pulses_mV, '.2f', ' mV')} "
-                     f"over the pulse sets, each from its relaxed start ({r.n_pulse_samples} samples)")
-    if result.flags:
-        L.append("")
-        L.append("flags:")
-        L += [f"  - {f}" for f in result.flags]
-    return "\n".join(L)
+    """Readable account of what the data supported and what was flagged (summary.txt; :mod:`.summary`)."""
+    from .summary import summary_text as _summary
+    return _summary(result)
 
 
 def _fmt_temperatures(temps: list[float], keep: int = 6) -> str:

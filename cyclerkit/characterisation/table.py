@@ -335,17 +335,29 @@ def _r0_from_pulse_sets(out: pd.DataFrame, test: TestAnalysis, grid: np.ndarray,
 def _plausible_r0_edges(test: TestAnalysis, r0: pd.DataFrame) -> pd.DataFrame:
     """The R0 edges used for the table: positive, unflagged (where >= 2 are), within 3x the median."""
     n_all = len(r0)
+    late = int(r0["flag"].fillna("").astype(str).eq("long_sample_delay").sum()) if "flag" in r0.columns else 0
     r0 = r0[np.isfinite(r0["r0_ohm"]) & (r0["r0_ohm"] > 0)]
     if "flag" in r0.columns and (r0["flag"].fillna("").astype(str) == "").sum() >= 2:
         r0 = r0[r0["flag"].fillna("").astype(str) == ""]
+    n_ok = len(r0)
     if len(r0) >= 3:
         # an edge whose first loaded sample was logged out of step with the current gives
         # a value far from the rest (LG M50 'off' edges at ~0): keep the plausible band
         med = float(np.median(r0["r0_ohm"]))
         r0 = r0[(r0["r0_ohm"] > med / 3) & (r0["r0_ohm"] < med * 3)]
     if len(r0) < n_all:
-        test.flags.append(f"{test.label}: {n_all - len(r0)} of {n_all} R0 edges left out (non-positive, "
-                          "flagged for a long sample delay, or beyond 3x the median)")
+        why = []
+        if late:
+            why.append(f"{late} were first logged much later than the typical edge (e.g. the first sample of a "
+                       "rest logged every minute): their step holds RC relaxation too, not only R0")
+        if n_ok - len(r0):
+            why.append(f"{n_ok - len(r0)} were beyond 3x the median (current and voltage logged out of step)")
+        rest = n_all - len(r0) - late - (n_ok - len(r0))
+        if rest > 0:
+            why.append(f"{rest} were not positive")
+        test.flags.append(f"{test.label}: {n_all - len(r0)} of {n_all} R0 edges not used: " + "; ".join(why) +
+                          ". The others give R0; to use every edge, log the first sample within ~1 s of each "
+                          "current change")
     return r0
 
 
@@ -353,21 +365,10 @@ def _plausible_r0_edges(test: TestAnalysis, r0: pd.DataFrame) -> pd.DataFrame:
 
 def _bandwidth_columns(out: pd.DataFrame, test: TestAnalysis, grid: np.ndarray, n_rc: int,
                        max_extrapolation: float, threshold: float) -> None:
-    """Measured bandwidth (Hz) and its time constant, and the bandwidth of the table's model."""
-    out["bandwidth_Hz"] = np.nan
-    out["tau_min_s"] = np.nan
-    sp = test.spectra
-    if sp is not None and len(sp) and np.isfinite(sp["bandwidth_Hz"]).any():
-        ok = np.isfinite(sp["bandwidth_Hz"].to_numpy(float))
-        out["bandwidth_Hz"] = points_to_grid(sp["soc"].to_numpy(float)[ok], sp["bandwidth_Hz"].to_numpy(float)[ok],
-                                             grid, max_extrapolation=max_extrapolation)[0]
-        out["tau_min_s"] = 1.0 / out["bandwidth_Hz"]
-    rs = out[[f"r{k}_ohm" for k in range(1, n_rc + 1)]].to_numpy(float)
-    ts = out[[f"tau{k}_s" for k in range(1, n_rc + 1)]].to_numpy(float)
-    out["bandwidth_model_Hz"] = [_spectrum.model_bandwidth(rs[i], ts[i], threshold=threshold)
-                                 for i in range(grid.size)]
-    out["bandwidth_impedance_Hz"] = [_spectrum.impedance_bandwidth(rs[i], ts[i], threshold=threshold)
-                                     for i in range(grid.size)]
+    """Measured bandwidth (Hz), the model's as the data would show it, the analytic one and the
+    band the data resolve (:mod:`.bandwidth`)."""
+    from .bandwidth import bandwidth_columns
+    bandwidth_columns(out, test, grid, n_rc, threshold, max_extrapolation)
 
 
 # -------------------------------------------------------------------------------------- checks
