@@ -464,6 +464,36 @@ def fit_pulse_sets(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, ocv_p
     return pd.DataFrame(rows), fits
 
 
+#: Relative error of a pulse set's modelled over-potential along its CC move: R0..Rn are held
+#: constant over the set while the cell's resistance changes with SOC and with its own warming
+#: (Arrhenius with Ea ~ 30 kJ/mol: -5 % of R per kelvin at 0 degC).  The reference NMC cell's
+#: paper test (C/2 moves, 1 h rests 10 % apart; OCV error max over SOC 0.25-0.9 at 0.7 / 25 / 40
+#: degC): loaded curve in full 5.3 / 1.6 / 0.8 mV, rests' PCHIP alone 1.0 / 1.6 / 0.7 mV, this
+#: weighting 1.5 / 1.6 / 0.6 mV, with the knees (corrections of 40-50 mV) kept from the curve.
+LOADED_OCV_REL_ERROR = 0.06
+
+
+def _set_overpotential_V(df: pd.DataFrame, w: PulseSetWindow, f: PulseSetFit) -> float:
+    """Steady over-potential (V) of the set's loaded steps: median |I| of its loaded samples
+    times R0 + sum R_k of its fit (the scale of the loaded curve's model error)."""
+    i = np.abs(df["current_ampere"].to_numpy(float)[w.start_row:w.stop_row])
+    i = i[i > 1e-3 * max(float(i.max(initial=0.0)), 1e-12)]
+    if not i.size:
+        return 0.0
+    return float(np.median(i)) * (float(f.r0_ohm) + float(np.sum(f.r_ohm)))
+
+
+def _correction_weight(knots_V: np.ndarray, eta_V: float) -> np.ndarray:
+    """Weight (0..1) of each fitted OCV correction knot against the rests' PCHIP path:
+    ``c^2 / (c^2 + s^2)`` with ``s`` the loaded curve's error (:data:`LOADED_OCV_REL_ERROR`
+    x over-potential).  A correction well above that error (the knee the 10 % apart rests
+    cannot show) is kept; one of the size of the error is mostly model error and the
+    relaxed rests' PCHIP shape is the better estimate there."""
+    s2 = (LOADED_OCV_REL_ERROR * eta_V) ** 2
+    c2 = np.asarray(knots_V, float) ** 2
+    return np.where(c2 + s2 > 0, c2 / np.maximum(c2 + s2, 1e-30), 1.0)
+
+
 def set_ocv_curves(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, ocv_points: pd.DataFrame,
                    fits: dict[int, PulseSetFit], *, n: int = 201) -> list[dict[str, Any]]:
     """The OCV between the rests of every pulse set with a SOC move, as its fit found it: the
@@ -492,8 +522,10 @@ def set_ocv_curves(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, ocv_p
         path = ocv_path(ocv_points, steps, w, sw, v_start=float(v_all[w.start_row]))
         if path is None:
             continue
-        v = path + hat_basis(x, len(f.ocv_knots_x) - 2, w.open_end) @ f.ocv_knots_V[1:1 + (len(f.ocv_knots_x) - 2) +
-                                                                                  int(w.open_end)]
+        knots = f.ocv_knots_V[1:1 + (len(f.ocv_knots_x) - 2) + int(w.open_end)]
+        if not w.open_end:
+            knots = knots * _correction_weight(knots, _set_overpotential_V(df, w, f))
+        v = path + hat_basis(x, len(f.ocv_knots_x) - 2, w.open_end) @ knots
         o = np.argsort(sw)
         out.append({"branch": str(pts.loc[ref, "branch"]), "soc": sw[o], "ocv_V": v[o], "kind": w.kind})
     return out
