@@ -198,11 +198,34 @@ def current_dependence(test: TestAnalysis, n_rc: int, capacity_Ah: float, *, min
             by_soc[e] = [(np.asarray(sv), np.asarray(rv)) for sv, rv in zip(socs, ratios)]
     if "r0" not in factor and not factor:
         return None
+    if not any(_significant(factor[e], n_lev[e], spread[e]).any() for e in factor):
+        # a cell whose resistances do not move with the current: every pulse describes the
+        # reference, and dropping all but the lowest class would only cost the tables points
+        dev = max(float(np.nanmax(np.abs(factor[e][1:] - 1.0))) for e in factor)
+        test.flags.append(f"{test.label}: pulses at {classes.size} C-rates "
+                          f"({', '.join(f'{c:.2g}' for c in classes)} C), but no resistance changes with the "
+                          f"current beyond the level-to-level scatter (largest factor off 1 by {100 * dev:.1f} %): "
+                          "all pulses are used for the tables and no current dependence is written")
+        return None
     notes = [f"{test.label}: pulses at {classes.size} C-rates ({', '.join(f'{c:.2g}' for c in classes)} C): "
              f"tables at the lowest, current factors ({source}) " +
              "; ".join(f"{e.upper()} " + " / ".join("n/a" if not np.isfinite(x) else f"{x:.2f}" for x in f)
                        for e, f in factor.items())]
     return CurrentDependence(classes, factor, n_lev, spread, by_soc, notes)
+
+
+#: A current factor is taken as real only beyond this much and beyond 3 standard errors of its
+#: levels' median (1.4826 MAD / sqrt(n)).
+MIN_FACTOR_CHANGE = 0.03
+
+
+def _significant(f: np.ndarray, n: np.ndarray, mad: np.ndarray) -> np.ndarray:
+    """Which classes' factors differ from 1 by more than their scatter (the first never)."""
+    se = 1.4826 * np.asarray(mad, float) / np.sqrt(np.maximum(np.asarray(n, float), 1.0))
+    dev = np.abs(np.asarray(f, float) - 1.0)
+    out = np.isfinite(dev) & (dev > np.maximum(MIN_FACTOR_CHANGE, 3.0 * np.nan_to_num(se, nan=np.inf)))
+    out[0] = False
+    return out
 
 
 def reference_only(test: TestAnalysis, cd: CurrentDependence, capacity_Ah: float) -> None:

@@ -110,6 +110,8 @@ def _ocv_columns(out: pd.DataFrame, test: TestAnalysis, grid: np.ndarray, max_ex
     out["ocv_from_loaded_curve"] = False
     covered = _fill_from_pulse_sets(out, test, grid, chg, dch)
     _fill_knees_from_loaded_curve(out, test, pts, grid, chg, dch, model_tab, skip=covered)
+    loaded = out["ocv_from_loaded_curve"].to_numpy(bool)
+    chg, dch = _rising(chg, loaded), _rising(dch, loaded)
     h_at = _measured_hysteresis(pts, grid, chg, dch)
     chg, dch, derived = _derive_missing_branches(pts, grid, chg, dch, h_at)
     out["ocv_charge_V"], out["ocv_discharge_V"] = chg, dch
@@ -175,6 +177,27 @@ def _fill_from_pulse_sets(out: pd.DataFrame, test: TestAnalysis, grid: np.ndarra
         done |= m
     out.loc[done, "ocv_from_loaded_curve"] = True
     return done
+
+
+def _rising(v: np.ndarray, loaded: np.ndarray) -> np.ndarray:
+    """*v* (one branch's OCV along the ascending grid) made non-decreasing by weighted
+    isotonic least squares (pool-adjacent-violators): where loaded-curve pieces of two sets
+    meet (an open start's charge from empty and the final discharge into the cut-off, their
+    SOC a coulomb count apart) the join can step down; the rests' values (weight 1e6) stay."""
+    out = np.asarray(v, float).copy()
+    ok = np.flatnonzero(np.isfinite(out))
+    if ok.size < 2 or np.all(np.diff(out[ok]) >= 0):
+        return out
+    val, wt, n = [], [], []
+    for x, w in zip(out[ok], np.where(loaded[ok], 1.0, 1e6)):
+        val.append(x), wt.append(w), n.append(1)
+        while len(val) > 1 and val[-2] > val[-1]:
+            w2 = wt[-2] + wt[-1]
+            val[-2] = (val[-2] * wt[-2] + val[-1] * wt[-1]) / w2
+            wt[-2], n[-2] = w2, n[-2] + n[-1]
+            del val[-1], wt[-1], n[-1]
+    out[ok] = np.repeat(val, n)
+    return out
 
 
 def _fill_knees_from_loaded_curve(out: pd.DataFrame, test: TestAnalysis, pts: pd.DataFrame, grid: np.ndarray,
