@@ -8,9 +8,8 @@ Physically sensible results, and the figures measured with this code
   from the 40 s rests (anchor 16-21 s).  Only the 25 and 40 degC files are here; R0
   barely changes between them (anchor 1.57 -> 1.53 mOhm), so Ea(R0) over 25..40 degC
   is small (measured ~1.6 +- 0.6 kJ/mol); the anchor's ~13 kJ/mol needs the 10 degC test.
-  Validation RMSE over each whole file: 20.0 mV (25 degC) and 18.6 mV (40 degC), max 135 / 97 mV
-  (the 60 s rest logging leaves the fast pair to the 40 s rests and tau2 near its bounds; the
-  end of discharge below the last rest comes from the IR-corrected loaded curve).
+  Validation RMSE (pulse-set fits) over each whole file within the measured OCV range:
+  3.2 mV (25 degC) and 3.6 mV (40 degC), max 32 / 45 mV; over the pulse sets 1.3 / 1.0 mV.
 * Panasonic 18650PF 2.9 Ah (.mat, 5-pulse HPPC, -20..25 degC): Ea(R0) ~18 kJ/mol
   (anchor 20.5 over -20..25), R0 ~22 mOhm at 50 % SOC / 25 degC (anchor 20.7 at 1C;
   the table averages the 0.5..6C pulses, 4C/6C read higher), thermal CT ~50 J/K,
@@ -66,8 +65,12 @@ def test_nissan_tables_are_physical(nissan):
         assert (mid["r1_ohm"] > 0).all() and (mid["tau1_s"] > 0).all()
     t25 = r.table(25.0)
     mid25 = t25[(t25["soc"] >= 0.2) & (t25["soc"] <= 0.9)]
-    assert 10 < mid25["tau1_s"].median() < 30           # from the 40 s rests, 1 s logging
-    assert "1-RC refits" in t25["rc_source"].iloc[0]     # and said so
+    assert 10 < mid25["tau1_s"].median() < 30           # the 40 s rests, 1 s logging, in the set fits
+    assert "pulse-set fits" in t25["rc_source"].iloc[0]  # and said so
+    # tau1 and tau2 identified at >= 8 SOC levels per temperature (issue 12)
+    for t in r.tests:
+        sf = t.set_fits
+        assert sf["tau1_identified"].sum() >= 8 and sf["tau2_identified"].sum() >= 8, t.label
     # warmer cell, lower R0; Ea small over 25..40 degC for this cell
     r0_25 = r.table(25.0)["r0_ohm"].median()
     r0_40 = r.table(40.0)["r0_ohm"].median()
@@ -75,18 +78,24 @@ def test_nissan_tables_are_physical(nissan):
     ea = r.activation_energy("r0")
     assert 0 < ea.ea_J_per_mol < 10e3
     assert np.isfinite(ea.ea_stderr_J_per_mol)
-    assert r.capacity_Ah == pytest.approx(32.6, abs=0.6)      # rated 33.1 Ah; ORNL uses 32 Ah
+    # rated 33.1 Ah; ORNL uses 32 Ah; measured 31.8 Ah with the charge counted at the record's
+    # coulombic efficiency (0.986 over the 40 degC test's full cycle)
+    assert r.capacity_Ah == pytest.approx(32.0, abs=0.6)
     for _, v in r.validation.iterrows():
-        assert v["rmse_mV"] < 25, v                     # measured 19.8 (25 degC), 15.4 mV (40 degC)
-        assert v["max_error_mV"] < 200
-        # the pulse sets, each from its relaxed start: what a 2-RC model is for
-        # (1 mV resolution, 0.5 s logging in the pulses); measured 5.5 and 6.7 mV
-        assert v["n_pulse_samples"] > 1000 and v["rmse_pulses_mV"] < 9, v
-    # pair 1 from the 40 s rests at both temperatures (1-RC refits), no bounded fallback
+        # issue 12: <= 8 mV over the whole file, <= 2 mV over the pulse sets; measured
+        # 3.4 / 3.8 mV and 1.3 / 1.0 mV (25 / 40 degC)
+        assert v["rmse_in_ocv_range_mV"] < 8, v
+        assert v["max_error_mV"] < 100
+        assert v["n_pulse_samples"] > 1000 and v["rmse_pulses_mV"] < 2, v
+    # pair 1 from the pulses and 40 s rests at both temperatures, no bounded fallback.  BIC
+    # prefers 3 pairs at every set: with 2, two sets at 25 degC (SOC 0.28, 0.38) and two at
+    # 40 degC (0.87, 0.97) take the other optimum (tau ~5-8 s / 80-100 s), which fits them
+    # better (0.56 vs 0.78 mV); the summary says so and suggests --rc 3
     for T in (25.0, 40.0):
         tab = r.table(T)
         mid = tab[(tab["soc"] >= 0.2) & (tab["soc"] <= 0.9)]
-        assert mid["tau1_s"].between(8, 40).all(), (T, mid["tau1_s"].tolist())
+        assert mid["tau1_s"].between(4, 40).all(), (T, mid["tau1_s"].tolist())
+        assert mid["tau1_s"].between(8, 40).mean() > 0.6, (T, mid["tau1_s"].tolist())
 
 
 @pytest.mark.slow

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from cyclerkit.characterisation.arrhenius import arrhenius_factor
-from cyclerkit.cell.pybamm import OCV_SOC, build_pybamm, read_grid_csv, write_pybamm
+from cyclerkit.cell.pybamm import build_pybamm, read_grid_csv, write_pybamm
 
 SOC = [0.1, 0.3, 0.5, 0.7, 0.9]
 
@@ -58,26 +58,31 @@ def test_written_grid_parses_back_in_c_order(tmp_path):
     T, I, S, R0 = read_grid_csv(tmp_path / "pybamm_r0.csv")
     np.testing.assert_allclose(T, [0.0, 10.0, 25.0, 40.0, 50.0])
     np.testing.assert_allclose(I, [-30.0, 0.0, 30.0])
-    np.testing.assert_allclose(S, [0.0] + SOC + [1.0])
+    # the table's nodes, each interval cut in 4 (PyBaMM interpolates C where cyclerkit
+    # interpolates tau and R), and one point 0.05 beyond each end
+    np.testing.assert_allclose(S, np.round(np.arange(0.05, 0.951, 0.05), 10))
+    j = {s: int(np.argmin(np.abs(S - s))) for s in (0.05, 0.1, 0.5, 0.7)}
     # the value at (T=10 degC, any I, SoC=0.7) is the input table's
-    assert R0[1, 2, 4] == pytest.approx(0.020 * arrhenius_factor(10.0, 20e3) * 1.7)
-    assert R0[2, 0, 3] == pytest.approx(0.020 * 1.5)
+    assert R0[1, 2, j[0.7]] == pytest.approx(0.020 * arrhenius_factor(10.0, 20e3) * 1.7)
+    assert R0[2, 0, j[0.5]] == pytest.approx(0.020 * 1.5)
     # no current dependence; clamped SoC ends; Arrhenius padding in T
     np.testing.assert_allclose(R0[:, 0, :], R0[:, 2, :])
-    assert R0[2, 1, 0] == pytest.approx(R0[2, 1, 1])
-    assert R0[0, 1, 3] == pytest.approx(0.030 * arrhenius_factor(0.0, 20e3), rel=1e-9)
+    assert R0[2, 1, j[0.05]] == pytest.approx(R0[2, 1, j[0.1]])
+    assert R0[0, 1, j[0.5]] == pytest.approx(0.030 * arrhenius_factor(0.0, 20e3), rel=1e-9)
     # C = tau / R; NaN in R2 filled along SOC
     _, _, _, C2 = read_grid_csv(tmp_path / "pybamm_c2.csv")
     _, _, _, R2 = read_grid_csv(tmp_path / "pybamm_r2.csv")
     np.testing.assert_allclose(C2 * R2, 400.0)
     assert np.isfinite(R2).all()
-    # OCV 1-D padded outside [0, 1]
+    # OCV 1-D on the same SoC axis: cyclerkit's own OCV at each point (held beyond the table)
     ocv = np.genfromtxt(tmp_path / "pybamm_ocv.csv", delimiter=",", skip_header=1)
-    np.testing.assert_allclose(ocv[:, 0], OCV_SOC)
-    assert ocv[0, 0] < 0 and ocv[-1, 0] > 1
+    np.testing.assert_allclose(ocv[:, 0], S)
+    from cyclerkit.cell.model import CellModel
+    ours = CellModel.from_parameters(_params()).lookup(S, 25.0)["ocv_V"]
+    np.testing.assert_allclose(ocv[:, 1], ours, atol=1e-6)
     i5 = int(np.argmin(np.abs(ocv[:, 0] - 0.5)))
     assert ocv[i5, 1] == pytest.approx(3.8)
-    assert np.all(np.diff(ocv[:, 1]) > 0)
+    assert np.all(np.diff(ocv[:, 1]) >= 0) and np.all(np.diff(ocv[1:-1, 1]) > 0)
 
 
 def test_single_temperature_export(tmp_path):

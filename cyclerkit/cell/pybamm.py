@@ -116,11 +116,13 @@ def _axes(model, current_C: float, subdivide: int = 4) -> tuple[np.ndarray, np.n
     s_ax = np.unique(np.round(np.concatenate([[soc[0] - 0.05]] + fine + [[soc[-1] + 0.05]]), 10))
     T = np.asarray(model.temperatures_C, float)
     t_ax = np.concatenate([[T[0] - 10.0], T, [T[-1] + 10.0]])
-    classes = np.array([1.0])
+    # without a current dependence R does not change along the current axis: its two ends
+    # (and 0) are enough
+    classes = np.zeros(0)
     if model.current_dependence:
         classes = np.unique(np.concatenate([ax for ax, _ in model.current_dependence.values()]))
         classes = classes[classes > 0]
-    c = np.unique(np.concatenate(([0.0], classes, [max(current_C, 1.5 * classes.max())])))
+    c = np.unique(np.concatenate(([0.0], classes, [max(current_C, 1.5 * classes.max(initial=0.0))])))
     c_ax = np.concatenate((-c[:0:-1], c))
     return s_ax, t_ax, c_ax * model.capacity_Ah, c_ax
 

@@ -174,10 +174,17 @@ def analyse_soc_dependent(test: TestAnalysis, *, n_rc: int, partial: bool, spect
 
 
 def _voltage_limits(tests: list[TestAnalysis]) -> tuple[float, float]:
-    """Lowest and highest voltage (V) over the tests, rounded to 0.1 mV."""
+    """Lowest and highest voltage (V) over the tests, rounded to 0.1 mV.  Samples below half
+    the record's median voltage are not the cell's (a channel logged while open: the
+    Panasonic 18650PF files hold -0.6 mV samples) and are left out."""
     lo, hi = [], []
     for t in tests:
         v = t.df["voltage_volt"].to_numpy(float)
+        v = v[np.isfinite(v)]
+        if v.size:
+            v = v[v > 0.5 * float(np.median(v))]
+        if not v.size:
+            continue
         lo.append(np.nanmin(v))
         hi.append(np.nanmax(v))
     vmin, vmax = float(np.min(lo)), float(np.max(hi))
