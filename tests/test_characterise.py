@@ -315,3 +315,22 @@ def test_known_start_soc_for_a_record_without_full_or_empty(cell):
     assert m.sum() >= 3
     tru = syn.truth_table(cell, 25.0, tab["soc"].to_numpy())
     assert _rel(tab["r0_ohm"][m], tru["r0_ohm"][m]).max() < 0.03
+
+
+def test_current_dependence_recovered_and_only_where_there_is_one(cell):
+    # HPPC pulses at 2C (discharge), 0.75C (charge), SOC moves at 0.5C: three C-rate classes
+    import dataclasses
+    cd_cell = dataclasses.replace(cell, current_dependence={"r0": (np.array([0.5, 2.0]), np.array([1.0, 0.8]))})
+    r = characterise([syn.hppc_test(cd_cell, 25.0, pulse_c=2.0)], temperatures_C=25.0, thermal=False)
+    cd = r.tests[0].current
+    assert cd is not None and cd.c_rate[0] == pytest.approx(0.5, rel=0.02)
+    # factor at 2C: 0.8 (measured 0.82: edges hold 0.1 s of RC response, more at high current)
+    assert cd.factor["r0"][-1] == pytest.approx(0.8, abs=0.04)
+    params = r.to_parameters_dict()
+    assert "r0" in params["current_dependence"]
+    # the same test on the cell without one: no factor, every pulse stays in the tables
+    r1 = characterise([syn.hppc_test(cell, 25.0, pulse_c=2.0)], temperatures_C=25.0, thermal=False,
+                      validate=False)
+    assert r1.tests[0].current is None
+    assert not r1.to_parameters_dict().get("current_dependence")
+    assert any("no resistance changes with the current" in f for f in r1.flags)

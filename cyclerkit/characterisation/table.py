@@ -65,8 +65,9 @@ def build_table(test: TestAnalysis, grid: np.ndarray, n_rc: int, *,
     DataFrame
         One row per grid point; columns described in docs/parameters.md.
     """
+    # the first pass only gives the R0 / RC by SOC for the loaded-curve over-potential
     first = _table_pass(test, grid, n_rc, max_extrapolation=max_extrapolation, threshold=threshold,
-                        model_tab=None)
+                        model_tab=None, bandwidth=False)
     keep = ["soc", "r0_ohm"] + [c for k in range(1, n_rc + 1) for c in (f"r{k}_ohm", f"tau{k}_s")]
     out = _table_pass(test, grid, n_rc, max_extrapolation=max_extrapolation, threshold=threshold,
                       model_tab=first[keep])
@@ -75,8 +76,9 @@ def build_table(test: TestAnalysis, grid: np.ndarray, n_rc: int, *,
 
 
 def _table_pass(test: TestAnalysis, grid: np.ndarray, n_rc: int, *, max_extrapolation: float, threshold: float,
-                model_tab: pd.DataFrame | None) -> pd.DataFrame:
-    """One pass of :func:`build_table`; *model_tab* (R0 / RC by SOC) gives the loaded-curve over-potential."""
+                model_tab: pd.DataFrame | None, bandwidth: bool = True) -> pd.DataFrame:
+    """One pass of :func:`build_table`; *model_tab* (R0 / RC by SOC) gives the loaded-curve
+    over-potential; *bandwidth* False leaves the bandwidth columns out."""
     out = pd.DataFrame({"soc": grid})
     extrapolated = _ocv_columns(out, test, grid, max_extrapolation, model_tab)
     rc = pd.DataFrame({"soc": grid})
@@ -85,7 +87,8 @@ def _table_pass(test: TestAnalysis, grid: np.ndarray, n_rc: int, *, max_extrapol
     for c in rc.columns[1:]:
         out[c] = rc[c].to_numpy()
     extrapolated |= ext_rc
-    _bandwidth_columns(out, test, grid, n_rc, max_extrapolation, threshold)
+    if bandwidth:
+        _bandwidth_columns(out, test, grid, n_rc, max_extrapolation, threshold)
     out["extrapolated"] = extrapolated
     out.insert(0, "temperature_C", test.temperature_C)
     return out
