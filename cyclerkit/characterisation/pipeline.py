@@ -191,6 +191,40 @@ def _voltage_limits(tests: list[TestAnalysis]) -> tuple[float, float]:
     return round(vmin, 4), round(vmax, 4)
 
 
+def _current_dependence_or_pooled(result: CharacterisationResult, with_cd: list[TestAnalysis], base_flags: list[str],
+                                  assemble: Callable[[list[str], "_Tracker"], CharacterisationResult]
+                                  ) -> CharacterisationResult:
+    """The current dependence is kept only where it describes the pulse sets: the tests are
+    assembled again with every pulse pooled into the tables and no factors, and that model
+    wins when its pulse-set validation RMSE (mean over the files) is lower by 10 % or more."""
+    def rmse(r: CharacterisationResult) -> float:
+        v = r.validation.get("rmse_pulses_mV", pd.Series(dtype=float)).to_numpy(float)
+        v = v[np.isfinite(v)]
+        return float(np.mean(v)) if v.size else float("nan")
+    kept = {id(t): (t.current, t.r0_points, t.rc_fits, t.set_fits, list(t.flags), t.table) for t in with_cd}
+    for t in with_cd:
+        t.r0_points = getattr(t, "r0_points_all", None) if getattr(t, "r0_points_all", None) is not None \
+            else t.r0_points
+        t.rc_fits = getattr(t, "rc_fits_all", None) if getattr(t, "rc_fits_all", None) is not None else t.rc_fits
+        t.set_fits = getattr(t, "set_fits_all", None) if getattr(t, "set_fits_all", None) is not None else t.set_fits
+        t.current = None
+    notes = {n for t in with_cd for n in kept[id(t)][0].notes}
+    pooled = assemble([f for f in base_flags if f not in notes], _Tracker(None, 1, validate=True, thermal=False))
+    a, b = rmse(result), rmse(pooled)
+    if np.isfinite(a) and np.isfinite(b) and b < 0.9 * a:
+        pooled.flags.append(
+            "current dependence measured (" + "; ".join(sorted(notes)) + f") but not written: the model "
+            f"without it describes the pulse sets better ({b:.3g} vs {a:.3g} mV RMSE over the pulse sets), so "
+            "every pulse is pooled into the tables. The factors of one class over another hold at these SOC "
+            "levels only; pulse at one C-rate per level, or read the factors from the summary with care")
+        return pooled
+    for t in with_cd:
+        t.current, t.r0_points, t.rc_fits, t.set_fits, t.flags[:], t.table = kept[id(t)]
+    result.flags.append(f"current dependence written: it describes the pulse sets better than the model without "
+                        f"it ({a:.3g} vs {b:.3g} mV RMSE over the pulse sets)")
+    return result
+
+
 #: Stages reported per input file through ``progress`` (validation only when run).
 TEST_STAGES = ("segmentation", "SOC", "OCV", "R0", "RC fits", "spectra", "tables", "validation")
 
@@ -341,11 +375,12 @@ def characterise(paths: Sequence | str | Path | pd.DataFrame, *, capacity_Ah: fl
     arx : bool
         Also identify every pulse/rest by linear least squares on the ARX form of the
         discretised ECM (:mod:`.arx`, the paper's method), reported beside the lmfit fits in
-        ``pulses_<T>.csv`` (``method = "arx"``) and compared in the summary.  Off by default:
-        on cycler data (1 mV voltage resolution, rests logged coarser than pulses, a slow
-        pair the window cannot settle) its poles are often complex or outside (0, 1) and where
-        it identifies a pair it differs from lmfit by far more than 10 % (bundled Nissan data:
-        median 276-437 %); it is reliable on uniformly and finely logged data with a settled
+        ``pulses_<T>.csv`` (``method = "arx"``).  Off by default: on cycler data (1 mV
+        voltage resolution, rests logged coarser than pulses, a slow pair the window cannot
+        settle) its poles are often complex or outside (0, 1) and where it identifies a pair it
+        differs from lmfit by far more than 10 % (bundled Nissan data: a pair at 2-5 of 19-20
+        rests per temperature; median |ARX / lmfit - 1| 73-77 % for tau1, 136-248 % for tau2,
+        more for R1 / R2); it is reliable on uniformly and finely logged data with a settled
         relaxation (the known-truth synthetic tests).
     progress : callable, optional
         ``progress(label, done, total)`` (:data:`cyclerkit._progress.ProgressCallback`),
@@ -399,40 +434,50 @@ def characterise(paths: Sequence | str | Path | pd.DataFrame, *, capacity_Ah: fl
             if t.current is not None:
                 reference_only(t, t.current, cap)
                 flags.extend(t.current.notes)
-    # ---- 3: tables
-    grid = table_grid(tests, soc_grid)
-    for t in tests:
-        if t.steps is not None and t.soc is not None:
-            t.table = build_table(t, grid, n_rc, max_extrapolation=max_extrapolation, threshold=spectrum_threshold)
-            check_table(t, partial)
-        track.stage(t, "tables")
-    usable = [t for t in tests if t.table is not None]
-    if not usable:
-        raise DataError("no test could be characterised: " + "; ".join(sum((t.flags for t in tests), [])))
-    # ---- 4: Arrhenius; then every point referred to its test's temperature and refitted
-    arr = fit_arrhenius_all(usable, grid, n_rc, t_ref_C, require_arrhenius, flags)
-    if arr and temperature_correct(usable, arr, n_rc):
-        for t in usable:
-            t.table = build_table(t, grid, n_rc, max_extrapolation=max_extrapolation, threshold=spectrum_threshold)
+    base_flags = list(flags)
+
+    def assemble(flags: list[str], track: _Tracker) -> CharacterisationResult:
+        """Stages 3-6 on the tests as they stand (tables, Arrhenius, thermal, validation)."""
+        # ---- 3: tables
+        grid = table_grid(tests, soc_grid)
+        for t in tests:
+            if t.steps is not None and t.soc is not None:
+                t.table = build_table(t, grid, n_rc, max_extrapolation=max_extrapolation, threshold=spectrum_threshold)
+                check_table(t, partial)
+            track.stage(t, "tables")
+        usable = [t for t in tests if t.table is not None]
+        if not usable:
+            raise DataError("no test could be characterised: " + "; ".join(sum((t.flags for t in tests), [])))
+        # ---- 4: Arrhenius; then every point referred to its test's temperature and refitted
         arr = fit_arrhenius_all(usable, grid, n_rc, t_ref_C, require_arrhenius, flags)
-    track.once("Arrhenius")
-    # ---- 5: thermal
-    vmin, vmax = _voltage_limits(usable)
-    result = CharacterisationResult(tests=tests, capacity_Ah=cap, coulombic_efficiency=eta, n_rc=n_rc,
-                                    soc_grid=grid, t_ref_C=t_ref_C, arrhenius=arr,
-                                    thermal=not_identifiable("thermal fit not requested"),
-                                    validation=pd.DataFrame(columns=["file", "temperature_C", "rmse_mV",
-                                                                     "max_error_mV", "n_samples"]),
-                                    voltage_limits_V=(vmin, vmax),
-                                    source_files=[r.name for r in recs], flags=flags)
-    if thermal:
-        result.thermal = fit_thermal_all(usable, model_heat_fn(result))
-        track.once("thermal")
-    for t in tests:
-        result.flags.extend(t.flags)
-    result.flags = list(dict.fromkeys(result.flags))
-    # ---- 6: validation
-    if validate:
-        run_validation(result, partial, on_test=lambda t: track.stage(t, "validation"))
+        if arr and temperature_correct(usable, arr, n_rc):
+            for t in usable:
+                t.table = build_table(t, grid, n_rc, max_extrapolation=max_extrapolation, threshold=spectrum_threshold)
+            arr = fit_arrhenius_all(usable, grid, n_rc, t_ref_C, require_arrhenius, flags)
+        track.once("Arrhenius")
+        # ---- 5: thermal
+        vmin, vmax = _voltage_limits(usable)
+        result = CharacterisationResult(tests=tests, capacity_Ah=cap, coulombic_efficiency=eta, n_rc=n_rc,
+                                        soc_grid=grid, t_ref_C=t_ref_C, arrhenius=arr,
+                                        thermal=not_identifiable("thermal fit not requested"),
+                                        validation=pd.DataFrame(columns=["file", "temperature_C", "rmse_mV",
+                                                                         "max_error_mV", "n_samples"]),
+                                        voltage_limits_V=(vmin, vmax),
+                                        source_files=[r.name for r in recs], flags=flags)
+        if thermal:
+            result.thermal = fit_thermal_all(usable, model_heat_fn(result))
+            track.once("thermal")
+        for t in tests:
+            result.flags.extend(t.flags)
+        result.flags = list(dict.fromkeys(result.flags))
+        # ---- 6: validation
+        if validate:
+            run_validation(result, partial, on_test=lambda t: track.stage(t, "validation"))
+        return result
+
+    result = assemble(list(flags), track)
+    with_cd = [t for t in tests if getattr(t, "current", None) is not None]
+    if validate and with_cd and len(result.validation):
+        result = _current_dependence_or_pooled(result, with_cd, base_flags, assemble)
     track.finish()
     return result
