@@ -59,6 +59,9 @@ def analytic_bandwidth(r_ohm, tau_s, pulse_s: float, *, threshold: float = _spec
     a = relaxation_amplitudes(r[ok], tau[ok], pulse_s) if np.isfinite(pulse_s) else r[ok]
     tau = tau[ok]
     y0 = float(np.sum(a * tau))
+    if not np.isfinite(y0) or y0 <= 0:
+        # no relaxation to speak of (a pulse of zero length, or amplitudes that cancel)
+        return np.nan
 
     def mag(f):
         return float(np.abs(np.sum(a * tau / (1 + 2j * np.pi * f * tau)))) / y0 - threshold
