@@ -334,3 +334,22 @@ def test_current_dependence_recovered_and_only_where_there_is_one(cell):
     assert r1.tests[0].current is None
     assert not r1.to_parameters_dict().get("current_dependence")
     assert any("no resistance changes with the current" in f for f in r1.flags)
+
+
+@pytest.mark.slow
+def test_lfp_mixed_pulse_families():
+    # 10 s pulses with 40 s rests and 6 min (1C, 10 % SOC) moves with 45 min rests, LFP
+    lfp = syn.reference_cell("lfp")
+    df = syn.hppc_test(lfp, 25.0, pulse_s=10.0, rest_between_s=40.0, move_c=1.0, soc_step=0.1, rest_s=2700.0)
+    r = characterise([df], temperatures_C=25.0, thermal=False)
+    assert r.validation["rmse_pulses_mV"].iloc[0] < 5                  # measured 1.2 mV
+    sets = r.tests[0].set_fits
+    # tau2 (~560-620 s) needs >= 2 tau of rest: only the 45 min rests hold that, and every set has one
+    assert sets["tau2_identified"].all()
+    tab = r.table()
+    tru = syn.truth_table(lfp, 25.0, tab["soc"].to_numpy())
+    m = ((tab["soc"] >= 0.15) & (tab["soc"] <= 0.9) & ~tab["extrapolated"]).to_numpy()
+    assert "pulse-set fits" in tab["rc_source"].iloc[0]
+    assert _rel(tab["r0_ohm"][m], tru["r0_ohm"][m]).max() < 0.04       # measured 3.0 %
+    assert _rel(tab["tau2_s"][m], tru["tau2_s"][m]).max() < 0.25       # measured 15.5 %
+    assert _rel(tab["r2_ohm"][m], tru["r2_ohm"][m]).max() < 0.15       # measured 6.9 %
