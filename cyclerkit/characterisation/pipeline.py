@@ -195,35 +195,53 @@ def _current_dependence_or_pooled(result: CharacterisationResult, with_cd: list[
                                   assemble: Callable[[list[str], "_Tracker"], CharacterisationResult]
                                   ) -> CharacterisationResult:
     """The current dependence is kept only where it describes the pulse sets: the tests are
-    assembled again with every pulse pooled into the tables and no factors, and that model
-    wins when its pulse-set validation RMSE (mean over the files) is lower by 10 % or more."""
-    def rmse(r: CharacterisationResult) -> float:
-        v = r.validation.get("rmse_pulses_mV", pd.Series(dtype=float)).to_numpy(float)
-        v = v[np.isfinite(v)]
-        return float(np.mean(v)) if v.size else float("nan")
-    kept = {id(t): (t.current, t.r0_points, t.rc_fits, t.set_fits, list(t.flags), t.table) for t in with_cd}
-    for t in with_cd:
-        t.r0_points = getattr(t, "r0_points_all", None) if getattr(t, "r0_points_all", None) is not None \
-            else t.r0_points
-        t.rc_fits = getattr(t, "rc_fits_all", None) if getattr(t, "rc_fits_all", None) is not None else t.rc_fits
-        t.set_fits = getattr(t, "set_fits_all", None) if getattr(t, "set_fits_all", None) is not None else t.set_fits
-        t.current = None
-    notes = {n for t in with_cd for n in kept[id(t)][0].notes}
-    pooled = assemble([f for f in base_flags if f not in notes], _Tracker(None, 1, validate=True, thermal=False))
-    a, b = rmse(result), rmse(pooled)
-    if np.isfinite(a) and np.isfinite(b) and b < 0.9 * a:
-        pooled.flags.append(
-            "current dependence measured (" + "; ".join(sorted(notes)) + f") but not written: the model "
-            f"without it describes the pulse sets better ({b:.3g} vs {a:.3g} mV RMSE over the pulse sets), so "
-            "every pulse is pooled into the tables. The factors of one class over another hold at these SOC "
-            "levels only; pulse at one C-rate per level, or read the factors from the summary with care")
-        return pooled
-    for t in with_cd:
-        t.current, t.r0_points, t.rc_fits, t.set_fits, t.flags[:], t.table = kept[id(t)]
-    result.flags.append(f"current dependence written: it describes the pulse sets better than the model without "
-                        f"it ({a:.3g} vs {b:.3g} mV RMSE over the pulse sets)")
-    return result
+    assembled again with every pulse pooled into the tables and no factors; per test the
+    pooled model wins when its pulse-set validation RMSE is lower by 10 % or more (a mixed
+    choice is assembled a third time)."""
+    def rmse(r: CharacterisationResult, t: TestAnalysis) -> float:
+        v = r.validation
+        if "rmse_pulses_mV" not in v.columns:
+            return float("nan")
+        x = v[np.isclose(v["temperature_C"].to_numpy(float), t.temperature_C)]["rmse_pulses_mV"].to_numpy(float)
+        x = x[np.isfinite(x)]
+        return float(np.mean(x)) if x.size else float("nan")
 
+    def pool(t: TestAnalysis) -> None:
+        for name in ("r0_points", "rc_fits", "set_fits"):
+            if getattr(t, f"{name}_all", None) is not None:
+                setattr(t, name, getattr(t, f"{name}_all"))
+        t.current = None
+    kept = {id(t): (t.current, t.r0_points, t.rc_fits, t.set_fits, list(t.flags), t.table) for t in with_cd}
+    with_rmse = {id(t): rmse(result, t) for t in with_cd}
+    for t in with_cd:
+        pool(t)
+    notes = {n for t in with_cd for n in kept[id(t)][0].notes}
+    quiet = _Tracker(None, 1, validate=True, thermal=False)
+    pooled = assemble([f for f in base_flags if f not in notes], quiet)
+    msgs, keep_cd = [], []
+    for t in with_cd:
+        a, b = with_rmse[id(t)], rmse(pooled, t)
+        if np.isfinite(a) and np.isfinite(b) and b < 0.9 * a:
+            msgs.append(f"{t.label}: current dependence measured ({'; '.join(kept[id(t)][0].notes)}) but not "
+                        f"written: the model without it describes the pulse sets better ({b:.3g} vs {a:.3g} mV RMSE "
+                        "over the pulse sets), so every pulse is pooled into the tables")
+        else:
+            keep_cd.append(t)
+            msgs.append(f"{t.label}: current dependence written: it describes the pulse sets at least as well as "
+                        f"the model without it ({a:.3g} vs {b:.3g} mV RMSE over the pulse sets)")
+    if len(keep_cd) == len(with_cd):
+        for t in with_cd:
+            t.current, t.r0_points, t.rc_fits, t.set_fits, t.flags[:], t.table = kept[id(t)]
+        out = result
+    elif not keep_cd:
+        out = pooled
+    else:
+        for t in keep_cd:
+            t.current, t.r0_points, t.rc_fits, t.set_fits = kept[id(t)][:4]
+        keep_notes = {n for t in keep_cd for n in t.current.notes}
+        out = assemble([f for f in base_flags if f not in notes or f in keep_notes], quiet)
+    out.flags.extend(msgs)
+    return out
 
 #: Stages reported per input file through ``progress`` (validation only when run).
 TEST_STAGES = ("segmentation", "SOC", "OCV", "R0", "RC fits", "spectra", "tables", "validation")
