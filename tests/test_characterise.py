@@ -315,3 +315,41 @@ def test_known_start_soc_for_a_record_without_full_or_empty(cell):
     assert m.sum() >= 3
     tru = syn.truth_table(cell, 25.0, tab["soc"].to_numpy())
     assert _rel(tab["r0_ohm"][m], tru["r0_ohm"][m]).max() < 0.03
+
+
+def test_current_dependence_recovered_and_only_where_there_is_one(cell):
+    # HPPC pulses at 2C (discharge), 0.75C (charge), SOC moves at 0.5C: three C-rate classes
+    import dataclasses
+    cd_cell = dataclasses.replace(cell, current_dependence={"r0": (np.array([0.5, 2.0]), np.array([1.0, 0.8]))})
+    r = characterise([syn.hppc_test(cd_cell, 25.0, pulse_c=2.0)], temperatures_C=25.0, thermal=False)
+    cd = r.tests[0].current
+    assert cd is not None and cd.c_rate[0] == pytest.approx(0.5, rel=0.02)
+    # factor at 2C: 0.8 (measured 0.82: edges hold 0.1 s of RC response, more at high current)
+    assert cd.factor["r0"][-1] == pytest.approx(0.8, abs=0.04)
+    params = r.to_parameters_dict()
+    assert "r0" in params["current_dependence"]
+    # the same test on the cell without one: no factor, every pulse stays in the tables
+    r1 = characterise([syn.hppc_test(cell, 25.0, pulse_c=2.0)], temperatures_C=25.0, thermal=False,
+                      validate=False)
+    assert r1.tests[0].current is None
+    assert not r1.to_parameters_dict().get("current_dependence")
+    assert any("no resistance changes with the current" in f for f in r1.flags)
+
+
+@pytest.mark.slow
+def test_lfp_mixed_pulse_families():
+    # 10 s pulses with 40 s rests and 6 min (1C, 10 % SOC) moves with 45 min rests, LFP
+    lfp = syn.reference_cell("lfp")
+    df = syn.hppc_test(lfp, 25.0, pulse_s=10.0, rest_between_s=40.0, move_c=1.0, soc_step=0.1, rest_s=2700.0)
+    r = characterise([df], temperatures_C=25.0, thermal=False)
+    assert r.validation["rmse_pulses_mV"].iloc[0] < 5                  # measured 1.2 mV
+    sets = r.tests[0].set_fits
+    # tau2 (~560-620 s) needs >= 2 tau of rest: only the 45 min rests hold that, and every set has one
+    assert sets["tau2_identified"].all()
+    tab = r.table()
+    tru = syn.truth_table(lfp, 25.0, tab["soc"].to_numpy())
+    m = ((tab["soc"] >= 0.15) & (tab["soc"] <= 0.9) & ~tab["extrapolated"]).to_numpy()
+    assert "pulse-set fits" in tab["rc_source"].iloc[0]
+    assert _rel(tab["r0_ohm"][m], tru["r0_ohm"][m]).max() < 0.04       # measured 3.0 %
+    assert _rel(tab["tau2_s"][m], tru["tau2_s"][m]).max() < 0.25       # measured 15.5 %
+    assert _rel(tab["r2_ohm"][m], tru["r2_ohm"][m]).max() < 0.15       # measured 6.9 %

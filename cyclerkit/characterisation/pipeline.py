@@ -15,7 +15,9 @@ Pipeline
 2. **Per test** (one per temperature): :func:`segment.segment_steps`,
    :func:`protocol.detect_protocol`, :func:`soc.estimate_capacity`,
    :func:`soc.soc_trace`, :func:`ocv.ocv_points`, :func:`resistance.r0_points`,
-   :func:`rc_fit.fit_all` (lmfit) and :func:`arx.fit_all` (linear ARX),
+   :func:`rc_fit.fit_all` (lmfit relaxation fits), :func:`.pulse_sets.fit_pulse_sets`
+   (the ECM simulated over each whole pulse set), :func:`arx.fit_all` (linear ARX, only
+   with ``arx=True``),
    :func:`spectrum.step_spectra`.  The capacity used for SOC everywhere is the
    user's, else the estimate of the test nearest 25 degC (so SOC is on one
    scale at all temperatures); each test's own estimate is reported.
@@ -138,7 +140,8 @@ def analyse_soc(test: TestAnalysis, capacity_Ah: float, eta: float, *, partial: 
 
 
 def analyse_soc_dependent(test: TestAnalysis, *, n_rc: int, partial: bool, spectrum_threshold: float,
-                          step: Callable[[str], None] = _no_step) -> TestAnalysis:
+                          step: Callable[[str], None] = _no_step, capacity_Ah: float | None = None,
+                          arx_fits: bool = False) -> TestAnalysis:
     """Stage 2c, in place: everything else that depends on SOC: R0, RC (lmfit, with the
     1-RC refits of short rests), ARX, spectra.  *step(name)* is called after each
     (``"R0"``, ``"RC fits"``, ``"spectra"``)."""
@@ -151,7 +154,16 @@ def analyse_soc_dependent(test: TestAnalysis, *, n_rc: int, partial: bool, spect
         test.rc_fits, test.rc_fit_objects = fitted
     if test.rc_fits is not None and n_rc >= 2:
         test.fast_fits = rc_fit.fast_pair_fits(df, steps, test.rc_fits, n_rc)
-    test.arx_fits = _stage(test, "RC fits (ARX)", True, arx.fit_all, df, steps, s, n_rc=n_rc)
+    if test.ocv_points is not None and len(test.ocv_points):
+        from . import pulse_sets
+        sets = _stage(test, "RC fits (pulse sets)", True, pulse_sets.fit_pulse_sets, df, steps, s,
+                      test.ocv_points, n_rc=n_rc, capacity_Ah=capacity_Ah, r0_points=test.r0_points,
+                      rc_fits=test.rc_fits)
+        if sets is not None:
+            test.set_fits, test.set_fit_objects = sets
+            test.set_ocv_curves = pulse_sets.set_ocv_curves(df, steps, s, test.ocv_points, test.set_fit_objects)
+    if arx_fits:
+        test.arx_fits = _stage(test, "RC fits (ARX)", True, arx.fit_all, df, steps, s, n_rc=n_rc)
     step("RC fits")
     v = df["voltage_volt"].to_numpy(dtype=float)
     res = np.nanmin(np.diff(np.unique(np.round(v[:100000], 7)))) if len(v) > 2 else 0.0
@@ -162,15 +174,74 @@ def analyse_soc_dependent(test: TestAnalysis, *, n_rc: int, partial: bool, spect
 
 
 def _voltage_limits(tests: list[TestAnalysis]) -> tuple[float, float]:
-    """Lowest and highest voltage (V) over the tests, rounded to 0.1 mV."""
+    """Lowest and highest voltage (V) over the tests, rounded to 0.1 mV.  Samples below half
+    the record's median voltage are not the cell's (a channel logged while open: the
+    Panasonic 18650PF files hold -0.6 mV samples) and are left out."""
     lo, hi = [], []
     for t in tests:
         v = t.df["voltage_volt"].to_numpy(float)
+        v = v[np.isfinite(v)]
+        if v.size:
+            v = v[v > 0.5 * float(np.median(v))]
+        if not v.size:
+            continue
         lo.append(np.nanmin(v))
         hi.append(np.nanmax(v))
     vmin, vmax = float(np.min(lo)), float(np.max(hi))
     return round(vmin, 4), round(vmax, 4)
 
+
+def _current_dependence_or_pooled(result: CharacterisationResult, with_cd: list[TestAnalysis], base_flags: list[str],
+                                  assemble: Callable[[list[str], "_Tracker"], CharacterisationResult]
+                                  ) -> CharacterisationResult:
+    """The current dependence is kept only where it describes the pulse sets: the tests are
+    assembled again with every pulse pooled into the tables and no factors; per test the
+    pooled model wins when its pulse-set validation RMSE is lower by 10 % or more (a mixed
+    choice is assembled a third time)."""
+    def rmse(r: CharacterisationResult, t: TestAnalysis) -> float:
+        v = r.validation
+        if "rmse_pulses_mV" not in v.columns:
+            return float("nan")
+        x = v[np.isclose(v["temperature_C"].to_numpy(float), t.temperature_C)]["rmse_pulses_mV"].to_numpy(float)
+        x = x[np.isfinite(x)]
+        return float(np.mean(x)) if x.size else float("nan")
+
+    def pool(t: TestAnalysis) -> None:
+        for name in ("r0_points", "rc_fits", "set_fits"):
+            if getattr(t, f"{name}_all", None) is not None:
+                setattr(t, name, getattr(t, f"{name}_all"))
+        t.current = None
+    kept = {id(t): (t.current, t.r0_points, t.rc_fits, t.set_fits, list(t.flags), t.table) for t in with_cd}
+    with_rmse = {id(t): rmse(result, t) for t in with_cd}
+    for t in with_cd:
+        pool(t)
+    notes = {n for t in with_cd for n in kept[id(t)][0].notes}
+    quiet = _Tracker(None, 1, validate=True, thermal=False)
+    pooled = assemble([f for f in base_flags if f not in notes], quiet)
+    msgs, keep_cd = [], []
+    for t in with_cd:
+        a, b = with_rmse[id(t)], rmse(pooled, t)
+        if np.isfinite(a) and np.isfinite(b) and b < 0.9 * a:
+            msgs.append(f"{t.label}: current dependence measured ({'; '.join(kept[id(t)][0].notes)}) but not "
+                        f"written: the model without it describes the pulse sets better ({b:.3g} vs {a:.3g} mV RMSE "
+                        "over the pulse sets), so every pulse is pooled into the tables")
+        else:
+            keep_cd.append(t)
+            msgs.append(f"{t.label}: current dependence written: it describes the pulse sets at least as well as "
+                        f"the model without it ({a:.3g} vs {b:.3g} mV RMSE over the pulse sets)")
+    if len(keep_cd) == len(with_cd):
+        for t in with_cd:
+            t.current, t.r0_points, t.rc_fits, t.set_fits, t.flags[:], t.table = kept[id(t)]
+        out = result
+    elif not keep_cd:
+        out = pooled
+    else:
+        for t in keep_cd:
+            t.current, t.r0_points, t.rc_fits, t.set_fits = kept[id(t)][:4]
+        keep_notes = {n for t in keep_cd for n in t.current.notes}
+        out = assemble([f for f in base_flags if f not in notes or f in keep_notes], quiet)
+    out.flags.extend(msgs)
+    return out
 
 #: Stages reported per input file through ``progress`` (validation only when run).
 TEST_STAGES = ("segmentation", "SOC", "OCV", "R0", "RC fits", "spectra", "tables", "validation")
@@ -247,7 +318,7 @@ def characterise(paths: Sequence | str | Path | pd.DataFrame, *, capacity_Ah: fl
                  t_ref_C: float = 25.0, require_arrhenius: bool = False, validate: bool = True,
                  thermal: bool = True, group_tolerance_K: float = 3.0, max_extrapolation: float = 0.05,
                  spectrum_threshold: float = _spectrum.DEFAULT_THRESHOLD,
-                 anchor: str = "voltage_limits", soc0: float | None = None,
+                 anchor: str = "voltage_limits", soc0: float | None = None, arx: bool = False,
                  progress: ProgressCallback | None = None) -> CharacterisationResult:
     """Characterise a cell from one or more test files (the stages are in the module docstring).
 
@@ -319,6 +390,16 @@ def characterise(paths: Sequence | str | Path | pd.DataFrame, *, capacity_Ah: fl
         SOC (fraction, 0..1) of the first row of every file, for records that
         never reach a full or an empty state (no CV charge, no discharge to the
         cut-off); the SOC is then not re-anchored at the voltage limits.
+    arx : bool
+        Also identify every pulse/rest by linear least squares on the ARX form of the
+        discretised ECM (:mod:`.arx`, the paper's method), reported beside the lmfit fits in
+        ``pulses_<T>.csv`` (``method = "arx"``).  Off by default: on cycler data (1 mV
+        voltage resolution, rests logged coarser than pulses, a slow pair the window cannot
+        settle) its poles are often complex or outside (0, 1) and where it identifies a pair it
+        differs from lmfit by far more than 10 % (bundled Nissan data: a pair at 2-5 of 19-20
+        rests per temperature; median |ARX / lmfit - 1| 73-77 % for tau1, 136-248 % for tau2,
+        more for R1 / R2); it is reliable on uniformly and finely logged data with a settled
+        relaxation (the known-truth synthetic tests).
     progress : callable, optional
         ``progress(label, done, total)`` (:data:`cyclerkit._progress.ProgressCallback`),
         called after each stage of each file (read, segmentation, SOC, OCV,
@@ -362,41 +443,59 @@ def characterise(paths: Sequence | str | Path | pd.DataFrame, *, capacity_Ah: fl
     for t in tests:
         if t.steps is not None and t.soc is not None:
             analyse_soc_dependent(t, n_rc=n_rc, partial=partial, spectrum_threshold=spectrum_threshold,
-                                  step=track.step_for(t))
-    # ---- 3: tables
-    grid = table_grid(tests, soc_grid)
+                                  step=track.step_for(t), capacity_Ah=cap, arx_fits=arx)
+    # ---- 2d: current dependence (several C-rates per SOC level): tables at the lowest
+    from .current import current_dependence, reference_only
     for t in tests:
-        if t.steps is not None and t.soc is not None:
-            t.table = build_table(t, grid, n_rc, max_extrapolation=max_extrapolation, threshold=spectrum_threshold)
-            check_table(t, partial)
-        track.stage(t, "tables")
-    usable = [t for t in tests if t.table is not None]
-    if not usable:
-        raise DataError("no test could be characterised: " + "; ".join(sum((t.flags for t in tests), [])))
-    # ---- 4: Arrhenius; then every point referred to its test's temperature and refitted
-    arr = fit_arrhenius_all(usable, grid, n_rc, t_ref_C, require_arrhenius, flags)
-    if arr and temperature_correct(usable, arr, n_rc):
-        for t in usable:
-            t.table = build_table(t, grid, n_rc, max_extrapolation=max_extrapolation, threshold=spectrum_threshold)
+        if t.steps is not None and t.soc is not None and t.r0_points is not None:
+            t.current = current_dependence(t, n_rc, cap)
+            if t.current is not None:
+                reference_only(t, t.current, cap)
+                flags.extend(t.current.notes)
+    base_flags = list(flags)
+
+    def assemble(flags: list[str], track: _Tracker) -> CharacterisationResult:
+        """Stages 3-6 on the tests as they stand (tables, Arrhenius, thermal, validation)."""
+        # ---- 3: tables
+        grid = table_grid(tests, soc_grid)
+        for t in tests:
+            if t.steps is not None and t.soc is not None:
+                t.table = build_table(t, grid, n_rc, max_extrapolation=max_extrapolation, threshold=spectrum_threshold)
+                check_table(t, partial)
+            track.stage(t, "tables")
+        usable = [t for t in tests if t.table is not None]
+        if not usable:
+            raise DataError("no test could be characterised: " + "; ".join(sum((t.flags for t in tests), [])))
+        # ---- 4: Arrhenius; then every point referred to its test's temperature and refitted
         arr = fit_arrhenius_all(usable, grid, n_rc, t_ref_C, require_arrhenius, flags)
-    track.once("Arrhenius")
-    # ---- 5: thermal
-    vmin, vmax = _voltage_limits(usable)
-    result = CharacterisationResult(tests=tests, capacity_Ah=cap, coulombic_efficiency=eta, n_rc=n_rc,
-                                    soc_grid=grid, t_ref_C=t_ref_C, arrhenius=arr,
-                                    thermal=not_identifiable("thermal fit not requested"),
-                                    validation=pd.DataFrame(columns=["file", "temperature_C", "rmse_mV",
-                                                                     "max_error_mV", "n_samples"]),
-                                    voltage_limits_V=(vmin, vmax),
-                                    source_files=[r.name for r in recs], flags=flags)
-    if thermal:
-        result.thermal = fit_thermal_all(usable, model_heat_fn(result))
-        track.once("thermal")
-    for t in tests:
-        result.flags.extend(t.flags)
-    result.flags = list(dict.fromkeys(result.flags))
-    # ---- 6: validation
-    if validate:
-        run_validation(result, partial, on_test=lambda t: track.stage(t, "validation"))
+        if arr and temperature_correct(usable, arr, n_rc):
+            for t in usable:
+                t.table = build_table(t, grid, n_rc, max_extrapolation=max_extrapolation, threshold=spectrum_threshold)
+            arr = fit_arrhenius_all(usable, grid, n_rc, t_ref_C, require_arrhenius, flags)
+        track.once("Arrhenius")
+        # ---- 5: thermal
+        vmin, vmax = _voltage_limits(usable)
+        result = CharacterisationResult(tests=tests, capacity_Ah=cap, coulombic_efficiency=eta, n_rc=n_rc,
+                                        soc_grid=grid, t_ref_C=t_ref_C, arrhenius=arr,
+                                        thermal=not_identifiable("thermal fit not requested"),
+                                        validation=pd.DataFrame(columns=["file", "temperature_C", "rmse_mV",
+                                                                         "max_error_mV", "n_samples"]),
+                                        voltage_limits_V=(vmin, vmax),
+                                        source_files=[r.name for r in recs], flags=flags)
+        if thermal:
+            result.thermal = fit_thermal_all(usable, model_heat_fn(result))
+            track.once("thermal")
+        for t in tests:
+            result.flags.extend(t.flags)
+        result.flags = list(dict.fromkeys(result.flags))
+        # ---- 6: validation
+        if validate:
+            run_validation(result, partial, on_test=lambda t: track.stage(t, "validation"))
+        return result
+
+    result = assemble(list(flags), track)
+    with_cd = [t for t in tests if getattr(t, "current", None) is not None]
+    if validate and with_cd and len(result.validation):
+        result = _current_dependence_or_pooled(result, with_cd, base_flags, assemble)
     track.finish()
     return result

@@ -64,11 +64,14 @@ class CapacityEstimate:
     full_discharges_Ah: list[float] = field(default_factory=list)
 
 
-def cumulative_charge_Ah(df: pd.DataFrame, *, coulombic_efficiency: float = 1.0) -> np.ndarray:
+def cumulative_charge_Ah(df: pd.DataFrame, *, coulombic_efficiency: float = 1.0,
+                         steps: pd.DataFrame | None = None) -> np.ndarray:
     """Counted charge from the first row (Ah, + = charge), one value per row,
     with eta applied to charging intervals and gaps bridged by the capacity
-    counter."""
-    dq, _gaps, _src = interval_charge_Ah(df)
+    counter; with the step table *steps*, the interval into each step carries
+    that step's current (:func:`cyclerkit.characterisation.segment.interval_charge_Ah`)."""
+    starts = steps["start_row"].to_numpy(int) if steps is not None else None
+    dq, _gaps, _src = interval_charge_Ah(df, step_starts=starts)
     if coulombic_efficiency != 1.0:
         dq = np.where(dq > 0, coulombic_efficiency * dq, dq)
     return np.concatenate(([0.0], np.cumsum(dq)))
@@ -92,7 +95,10 @@ def _empty_rows(steps: pd.DataFrame, v_min: float, df: pd.DataFrame | None = Non
     a discharge also ends at its lowest voltage, but on a flat slope, and
     calling that 0 % SOC would shift every SOC silently."""
     kinds = steps["kind"].to_numpy().astype(str)
-    dis = np.isin(kinds, ["cc_discharge", "cv_discharge"]) & \
+    # a short discharge into the cut-off counts when a long rest follows it (the record's
+    # first discharge to empty); an HPPC pulse that hits the limit is followed by a short rest
+    nxt_long = np.append((kinds[1:] == "rest") & (steps["duration_s"].to_numpy(float)[1:] >= 600.0), False)
+    dis = (np.isin(kinds, ["cc_discharge", "cv_discharge"]) | ((kinds == "pulse_discharge") & nxt_long)) & \
         (steps["v_end_V"].to_numpy() <= v_min + LIMIT_TOL_V)
     rows = steps["stop_row"].to_numpy()[dis] - 1
     if df is None or not len(rows):
@@ -158,7 +164,7 @@ def estimate_capacity(df: pd.DataFrame, steps: pd.DataFrame | None = None, *,
         steps = segment_steps(df)
     v = df["voltage_volt"].to_numpy(dtype=float)
     v_min, v_max = float(np.nanmin(v)), float(np.nanmax(v))
-    q = cumulative_charge_Ah(df)
+    q = cumulative_charge_Ah(df, steps=steps)
     full = _full_charge_rows(steps, v_max)
     empty = _empty_rows(steps, v_min, df)
     notes: list[str] = []
@@ -184,6 +190,16 @@ def estimate_capacity(df: pd.DataFrame, steps: pd.DataFrame | None = None, *,
             q_out = float(-seg_dq[seg_dq < 0].sum())
             if q_in > 0:
                 etas.append((q[f] - q[e]) / (q_in - q_out) if q_in - q_out > 0 else np.nan)
+    # the other order: a charge from the cut-off to full, then the full discharge back to it
+    for f, e in pairs:
+        before = empty[empty < f]
+        if len(before) and not np.any((full > before[-1]) & (full < f)):
+            e0 = int(before[-1])
+            seg_dq = np.diff(q[e0:f + 1])
+            q_in = float(seg_dq[seg_dq > 0].sum())
+            q_out = float(-seg_dq[seg_dq < 0].sum())
+            if q_in - q_out > 0:
+                etas.append((q[f] - q[e]) / (q_in - q_out))
     etas = [x for x in etas if np.isfinite(x) and 0.8 < x <= 1.05]
     if etas:
         eta = float(np.median(etas))
@@ -274,11 +290,11 @@ def soc_trace(df: pd.DataFrame, capacity_Ah: float, *, coulombic_efficiency: flo
     """
     if not np.isfinite(capacity_Ah) or capacity_Ah <= 0:
         raise DataError(f"capacity_Ah must be a positive number of Ah, got {capacity_Ah!r}")
-    q = cumulative_charge_Ah(df, coulombic_efficiency=coulombic_efficiency)
+    if steps is None and not (isinstance(anchor, (int, float, np.floating)) and not isinstance(anchor, bool)):
+        steps = segment_steps(df)
+    q = cumulative_charge_Ah(df, coulombic_efficiency=coulombic_efficiency, steps=steps)
     if isinstance(anchor, (int, float, np.floating)) and not isinstance(anchor, bool):
         return float(anchor) + q / capacity_Ah
-    if steps is None:
-        steps = segment_steps(df)
     v = df["voltage_volt"].to_numpy(dtype=float)
     if anchor == "full":
         rows = _full_charge_rows(steps, float(np.nanmax(v)))

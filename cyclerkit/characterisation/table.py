@@ -4,10 +4,13 @@
 of columns at a time:
 
 * **OCV** (:func:`_ocv_columns`): both branches from the rests (PCHIP,
-  :func:`.ocv.ocv_table`, never extrapolated silently), the knees next to the
-  ends from the IR-corrected loaded voltage (:mod:`.pseudo_ocv`, flagged
-  ``ocv_from_loaded_curve``), SOC 0 / 1 at the voltage limits where the SOC
-  was anchored there, a branch not measured at a SOC derived from the other
+  :func:`.ocv.ocv_table`, never extrapolated silently), between the rests of
+  each pulse set the OCV its fit found, elsewhere the knees next to the ends
+  from the IR-corrected loaded voltage (:mod:`.pseudo_ocv`); both flagged
+  ``ocv_from_loaded_curve``.  Nothing beyond the measured rests and loaded
+  curves: the voltage limits are not written at SOC 0 / 1 (the nearest
+  measured value is held within ``max_extrapolation``, flagged
+  ``extrapolated``); a branch not measured at a SOC is derived from the other
   with the nearest measured hysteresis (``ocv_branch_derived``);
 * **R0** (:func:`_r0_columns`): charge / discharge edges and their mean,
   implausible edges left out (flagged);
@@ -33,9 +36,10 @@ import pandas as pd
 
 from . import spectrum as _spectrum
 from ..errors import DataError
-from .analysis import TestAnalysis, rc_columns
+from .analysis import TestAnalysis
 from .grid import points_to_grid
 from .pseudo_ocv import loaded_pseudo_ocv
+from .rc_table import rc_pair_columns
 
 
 def build_table(test: TestAnalysis, grid: np.ndarray, n_rc: int, *,
@@ -61,8 +65,9 @@ def build_table(test: TestAnalysis, grid: np.ndarray, n_rc: int, *,
     DataFrame
         One row per grid point; columns described in docs/parameters.md.
     """
+    # the first pass only gives the R0 / RC by SOC for the loaded-curve over-potential
     first = _table_pass(test, grid, n_rc, max_extrapolation=max_extrapolation, threshold=threshold,
-                        model_tab=None)
+                        model_tab=None, bandwidth=False)
     keep = ["soc", "r0_ohm"] + [c for k in range(1, n_rc + 1) for c in (f"r{k}_ohm", f"tau{k}_s")]
     out = _table_pass(test, grid, n_rc, max_extrapolation=max_extrapolation, threshold=threshold,
                       model_tab=first[keep])
@@ -71,13 +76,19 @@ def build_table(test: TestAnalysis, grid: np.ndarray, n_rc: int, *,
 
 
 def _table_pass(test: TestAnalysis, grid: np.ndarray, n_rc: int, *, max_extrapolation: float, threshold: float,
-                model_tab: pd.DataFrame | None) -> pd.DataFrame:
-    """One pass of :func:`build_table`; *model_tab* (R0 / RC by SOC) gives the loaded-curve over-potential."""
+                model_tab: pd.DataFrame | None, bandwidth: bool = True) -> pd.DataFrame:
+    """One pass of :func:`build_table`; *model_tab* (R0 / RC by SOC) gives the loaded-curve
+    over-potential; *bandwidth* False leaves the bandwidth columns out."""
     out = pd.DataFrame({"soc": grid})
     extrapolated = _ocv_columns(out, test, grid, max_extrapolation, model_tab)
+    rc = pd.DataFrame({"soc": grid})
+    ext_rc = rc_pair_columns(rc, test, grid, n_rc, max_extrapolation)
     extrapolated |= _r0_columns(out, test, grid, max_extrapolation)
-    extrapolated |= _rc_pair_columns(out, test, grid, n_rc, max_extrapolation)
-    _bandwidth_columns(out, test, grid, n_rc, max_extrapolation, threshold)
+    for c in rc.columns[1:]:
+        out[c] = rc[c].to_numpy()
+    extrapolated |= ext_rc
+    if bandwidth:
+        _bandwidth_columns(out, test, grid, n_rc, max_extrapolation, threshold)
     out["extrapolated"] = extrapolated
     out.insert(0, "temperature_C", test.temperature_C)
     return out
@@ -100,9 +111,11 @@ def _ocv_columns(out: pd.DataFrame, test: TestAnalysis, grid: np.ndarray, max_ex
         return ext
     chg, dch, ext = _branch_curves(test, pts, grid, max_extrapolation)
     out["ocv_from_loaded_curve"] = False
-    _fill_knees_from_loaded_curve(out, test, pts, grid, chg, dch, model_tab)
+    covered = _fill_from_pulse_sets(out, test, grid, chg, dch)
+    _fill_knees_from_loaded_curve(out, test, pts, grid, chg, dch, model_tab, skip=covered)
+    loaded = out["ocv_from_loaded_curve"].to_numpy(bool)
+    chg, dch = _rising(chg, loaded), _rising(dch, loaded)
     h_at = _measured_hysteresis(pts, grid, chg, dch)
-    ext |= _interpolate_to_anchored_ends(test, grid, chg, dch, h_at)
     chg, dch, derived = _derive_missing_branches(pts, grid, chg, dch, h_at)
     out["ocv_charge_V"], out["ocv_discharge_V"] = chg, dch
     # the mean of the two curves (a derived branch carries the nearest measured hysteresis,
@@ -148,8 +161,51 @@ def _branch_curves(test: TestAnalysis, pts: pd.DataFrame, grid: np.ndarray, max_
     return br_cols["ocv_charge_V"], br_cols["ocv_discharge_V"], ext
 
 
+def _fill_from_pulse_sets(out: pd.DataFrame, test: TestAnalysis, grid: np.ndarray, chg: np.ndarray,
+                          dch: np.ndarray) -> np.ndarray:
+    """Between the rests of each pulse set, the OCV its fit found (the CC move's loaded voltage
+    corrected by the fitted over-potential, :func:`.rc_pulse_set.set_ocv_curves`), in place;
+    returns the rows set (flagged ``ocv_from_loaded_curve``)."""
+    done = np.zeros(grid.size, bool)
+    # where sets overlap (the record's first and last discharges into the cut-off, whose SOC
+    # the coulomb count places a little apart), the set closed by measured rests wins
+    rank = {"closed": 0, "after_gap": 0, "open_start": 1, "open_end": 2}
+    for c in sorted(getattr(test, "set_ocv_curves", []) or [], key=lambda c: rank.get(c.get("kind"), 3)):
+        s, v = c["soc"], c["ocv_V"]
+        m = (grid >= s.min() - 1e-9) & (grid <= s.max() + 1e-9) & ~done
+        if not m.any():
+            continue
+        col = chg if c["branch"] == "charge" else dch
+        col[m] = np.interp(grid[m], s, v)
+        done |= m
+    out.loc[done, "ocv_from_loaded_curve"] = True
+    return done
+
+
+def _rising(v: np.ndarray, loaded: np.ndarray) -> np.ndarray:
+    """*v* (one branch's OCV along the ascending grid) made non-decreasing by weighted
+    isotonic least squares (pool-adjacent-violators): where loaded-curve pieces of two sets
+    meet (an open start's charge from empty and the final discharge into the cut-off, their
+    SOC a coulomb count apart) the join can step down; the rests' values (weight 1e6) stay."""
+    out = np.asarray(v, float).copy()
+    ok = np.flatnonzero(np.isfinite(out))
+    if ok.size < 2 or np.all(np.diff(out[ok]) >= 0):
+        return out
+    val, wt, n = [], [], []
+    for x, w in zip(out[ok], np.where(loaded[ok], 1.0, 1e6)):
+        val.append(x), wt.append(w), n.append(1)
+        while len(val) > 1 and val[-2] > val[-1]:
+            w2 = wt[-2] + wt[-1]
+            val[-2] = (val[-2] * wt[-2] + val[-1] * wt[-1]) / w2
+            wt[-2], n[-2] = w2, n[-2] + n[-1]
+            del val[-1], wt[-1], n[-1]
+    out[ok] = np.repeat(val, n)
+    return out
+
+
 def _fill_knees_from_loaded_curve(out: pd.DataFrame, test: TestAnalysis, pts: pd.DataFrame, grid: np.ndarray,
-                                  chg: np.ndarray, dch: np.ndarray, model_tab: pd.DataFrame | None) -> None:
+                                  chg: np.ndarray, dch: np.ndarray, model_tab: pd.DataFrame | None,
+                                  skip: np.ndarray | None = None) -> None:
     """Fill the OCV knees next to the ends (in *chg* / *dch*, in place) from the loaded voltage.
 
     The knee between the bottom (top) rest and the rest above (below) it, 10 %
@@ -162,6 +218,9 @@ def _fill_knees_from_loaded_curve(out: pd.DataFrame, test: TestAnalysis, pts: pd
             continue
         ps, pv, s_start = pc
         m = (grid > ps[0] + 1e-9) & (grid < ps[-1] - 1e-9)
+        pv = pv + _knee_offset(test, col is chg, ps, pv)
+        if skip is not None:
+            m &= ~skip
         # near the rest the step started from (the flat side) the rests' PCHIP is as good;
         # blend into the loaded curve over 0.05 SOC towards the knee
         w = np.clip(np.abs(grid[m] - s_start) / 0.05, 0.0, 1.0)
@@ -169,6 +228,22 @@ def _fill_knees_from_loaded_curve(out: pd.DataFrame, test: TestAnalysis, pts: pd
         new_v = np.interp(grid[m], ps, pv)
         col[m] = np.where(np.isfinite(old_v), w * new_v + (1 - w) * old_v, new_v)
         out.loc[m, "ocv_from_loaded_curve"] = True
+
+
+def _knee_offset(test: TestAnalysis, charge: bool, ps: np.ndarray, pv: np.ndarray) -> float:
+    """Shift (V) that joins a loaded-curve knee to a pulse-set OCV curve overlapping its range
+    (the set's own fit of the same data is the firmer one), 0 where none overlaps."""
+    for c in getattr(test, "set_ocv_curves", []) or []:
+        if (c["branch"] == "charge") != charge:
+            continue
+        s, v = c["soc"], c["ocv_V"]
+        lo, hi = max(s.min(), ps.min()), min(s.max(), ps.max())
+        if hi <= lo:
+            continue
+        # at the overlap's end nearest the knee's far end (the cut-off side)
+        at = lo if abs(lo - ps.min()) >= abs(hi - ps.max()) else hi
+        return float(np.interp(at, s, v) - np.interp(at, ps, pv))
+    return 0.0
 
 
 def _measured_hysteresis(pts: pd.DataFrame, grid: np.ndarray, chg: np.ndarray, dch: np.ndarray
@@ -187,35 +262,6 @@ def _measured_hysteresis(pts: pd.DataFrame, grid: np.ndarray, chg: np.ndarray, d
             return 0.0
         return float(np.interp(sv, grid[both], hyst[both]))
     return h_at
-
-
-def _interpolate_to_anchored_ends(test: TestAnalysis, grid: np.ndarray, chg: np.ndarray, dch: np.ndarray,
-                                  h_at: Callable[[float], float]) -> np.ndarray:
-    """Put the branches at the voltage limits at SOC 0 / 1 (in place) where the SOC was anchored there.
-
-    SOC 0 / 1 are, by the voltage-limit anchoring, where the (mean) OCV equals
-    the limits; between such an end and the nearest measured point of a branch
-    (<= 0.15 SOC) the branch is interpolated.  Returns the rows set (flagged extrapolated).
-    """
-    ext = np.zeros(grid.size, bool)
-    measured_c, measured_d = np.isfinite(chg), np.isfinite(dch)
-    for s_end, v_end in ((0.0, test.ocv_at_0_V), (1.0, test.ocv_at_1_V)):
-        k = np.nonzero(np.abs(grid - s_end) < 1e-9)[0]
-        if v_end is None or not k.size:
-            continue
-        k = int(k[0])
-        h = h_at(s_end)
-        for col, sgn, meas in ((chg, +1, measured_c), (dch, -1, measured_d)):
-            col[k] = v_end + sgn * h / 2
-            if meas.any():
-                j = np.nonzero(meas)[0]
-                near = j[np.argmin(np.abs(grid[j] - s_end))]
-                if abs(grid[near] - s_end) <= 0.15:
-                    lo, hi = sorted((k, near))
-                    mid = np.arange(lo + 1, hi)
-                    col[mid] = np.interp(grid[mid], [grid[lo], grid[hi]], [col[lo], col[hi]])
-        ext[k] = True
-    return ext
 
 
 def _derive_missing_branches(pts: pd.DataFrame, grid: np.ndarray, chg: np.ndarray, dch: np.ndarray,
@@ -279,143 +325,76 @@ def _r0_columns(out: pd.DataFrame, test: TestAnalysis, grid: np.ndarray, max_ext
                                                      grid, max_extrapolation=max_extrapolation)
     out["r0_stderr_ohm"] = se_all
     out["n_r0"] = n_all
+    out["r0_edges_ohm"] = out["r0_ohm"].to_numpy(float)
+    out["r0_source"] = "edges"
+    _r0_from_pulse_sets(out, test, grid, float(np.median(r0["r0_ohm"])), max_extrapolation)
     return ext | (ext_all & np.isfinite(out["r0_ohm"].to_numpy(float)))
+
+
+def _r0_from_pulse_sets(out: pd.DataFrame, test: TestAnalysis, grid: np.ndarray, r0_edges: float,
+                        max_extrapolation: float) -> None:
+    """Where the table's RC pairs come from the pulse-set fits, R0 comes from them too (one
+    decomposition: the set fit's R0 is what its pairs were fitted with; the edge value also
+    holds the RC response during the first sample's delay).  Only set values within a factor
+    1.5 of the edges' median are used; ``r0_edges_ohm`` keeps the edge value."""
+    sets = getattr(test, "set_fits", None)
+    if getattr(test, "rc_family", "") != "pulse-set fits" or sets is None or "r0_identified" not in sets.columns:
+        return
+    # every set whose pairs the table uses (its R0 identified, or held at the edges' value by
+    # the fit, which then fitted its pairs to it) and within a factor 1.5 of the edges
+    ok = np.isfinite(sets["r0_ohm"].to_numpy(float)) & \
+        (sets["r0_ohm"].between(r0_edges / 2.5, r0_edges * 2.5)).to_numpy()
+    if "kind" in sets.columns:
+        ok &= (sets["kind"].astype(str) != "open_start").to_numpy()
+    if ok.sum() < 2:
+        return
+    use = sets[ok]
+    val, se, _, _, _, _ = points_to_grid(use["soc"].to_numpy(float), use["r0_ohm"].to_numpy(float), grid,
+                                         stderr=use["r0_stderr_ohm"].to_numpy(float),
+                                         max_extrapolation=max_extrapolation)
+    have = np.isfinite(val)
+    out.loc[have, "r0_ohm"] = val[have]
+    out.loc[have, "r0_stderr_ohm"] = se[have]
+    out.loc[have, "r0_source"] = "pulse-set fits"
 
 
 def _plausible_r0_edges(test: TestAnalysis, r0: pd.DataFrame) -> pd.DataFrame:
     """The R0 edges used for the table: positive, unflagged (where >= 2 are), within 3x the median."""
     n_all = len(r0)
+    late = int(r0["flag"].fillna("").astype(str).eq("long_sample_delay").sum()) if "flag" in r0.columns else 0
     r0 = r0[np.isfinite(r0["r0_ohm"]) & (r0["r0_ohm"] > 0)]
     if "flag" in r0.columns and (r0["flag"].fillna("").astype(str) == "").sum() >= 2:
         r0 = r0[r0["flag"].fillna("").astype(str) == ""]
+    n_ok = len(r0)
     if len(r0) >= 3:
         # an edge whose first loaded sample was logged out of step with the current gives
         # a value far from the rest (LG M50 'off' edges at ~0): keep the plausible band
         med = float(np.median(r0["r0_ohm"]))
         r0 = r0[(r0["r0_ohm"] > med / 3) & (r0["r0_ohm"] < med * 3)]
     if len(r0) < n_all:
-        test.flags.append(f"{test.label}: {n_all - len(r0)} of {n_all} R0 edges left out (non-positive, "
-                          "flagged for a long sample delay, or beyond 3x the median)")
+        why = []
+        if late:
+            why.append(f"{late} were first logged much later than the typical edge (e.g. the first sample of a "
+                       "rest logged every minute): their step holds RC relaxation too, not only R0")
+        if n_ok - len(r0):
+            why.append(f"{n_ok - len(r0)} were beyond 3x the median (current and voltage logged out of step)")
+        rest = n_all - len(r0) - late - (n_ok - len(r0))
+        if rest > 0:
+            why.append(f"{rest} were not positive")
+        test.flags.append(f"{test.label}: {n_all - len(r0)} of {n_all} R0 edges not used: " + "; ".join(why) +
+                          ". The others give R0; to use every edge, log the first sample within ~1 s of each "
+                          "current change")
     return r0
-
-
-# ------------------------------------------------------------------------------------- RC pairs
-
-def _rc_pair_columns(out: pd.DataFrame, test: TestAnalysis, grid: np.ndarray, n_rc: int,
-                     max_extrapolation: float) -> np.ndarray:
-    """R, tau, C of each pair, their standard errors, fit RMSE and bound flags into *out*;
-    returns the extrapolated rows."""
-    ext = np.zeros(grid.size, bool)
-    for c in rc_columns(n_rc):
-        out[c] = np.nan
-    for k in range(1, n_rc + 1):
-        out[f"r{k}_stderr_ohm"] = np.nan
-        out[f"tau{k}_stderr_s"] = np.nan
-    out["fit_rmse_mV"] = np.nan
-    out["at_bound"] = ""
-    out["n_rc_fits"] = 0
-    out["n_rc_supported"] = np.nan
-    fits = test.rc_fits
-    out["rc_source"] = ""
-    if fits is None or not len(fits):
-        return ext
-    f = fits[np.isfinite(fits["r1_ohm"].to_numpy(float)) & np.isfinite(fits["tau1_s"].to_numpy(float))]
-    f = f.reset_index(drop=True)
-    ab_sets = [{x for x in str(a or "").split(",") if x} for a in
-               (f["at_bound"] if "at_bound" in f.columns else [""] * len(f))]
-    fully = np.array([not a for a in ab_sets])
-    enough = max(2, len(f) // 4)
-    fast = test.fast_fits
-    if fast is not None and len(fast):
-        fast = fast[(fast["at_bound"].astype(str) == "") & np.isfinite(fast["r1_ohm"].to_numpy(float))]
-    labels: list[set[str]] = [set() for _ in range(grid.size)]
-    sources = []
-    for k in range(1, n_rc + 1):
-        names = {f"r{k}", f"tau{k}"}
-        use, src = _fits_for_pair(k, f, ab_sets, fully, enough, fast)
-        sources.append(f"pair {k}: {src}")
-        s_use = use["soc"].to_numpy(float)
-        for par, sec in ((f"r{k}_ohm", f"r{k}_stderr_ohm"), (f"tau{k}_s", f"tau{k}_stderr_s")):
-            se = use[sec].to_numpy(float) if sec in use.columns else None
-            val, vse, e, n, left, right = points_to_grid(s_use, use[par].to_numpy(float), grid, stderr=se,
-                                                         max_extrapolation=max_extrapolation)
-            out[par] = val
-            out[sec] = vse
-            if par == "r1_ohm":
-                out["n_rc_fits"] = n
-                ext |= e & np.isfinite(val)
-        out[f"c{k}_F"] = out[f"tau{k}_s"] / out[f"r{k}_ohm"]
-        _add_bound_labels(labels, use, s_use, left, right, names)
-    if len(f) > fully.sum():
-        test.flags.append(f"{test.label}: {len(f) - int(fully.sum())} of {len(f)} RC fits had a parameter at a "
-                          f"bound; table RC pairs from: {'; '.join(sources)}")
-    good = f[fully] if fully.sum() >= enough else f
-    s_g = good["soc"].to_numpy(float)
-    if "rmse_mV" in good.columns:
-        out["fit_rmse_mV"] = points_to_grid(s_g, good["rmse_mV"].to_numpy(float), grid,
-                                            max_extrapolation=max_extrapolation)[0]
-    if "n_rc_supported" in f.columns:
-        out["n_rc_supported"] = points_to_grid(f["soc"].to_numpy(float), f["n_rc_supported"].to_numpy(float),
-                                               grid, max_extrapolation=max_extrapolation)[0].round()
-    out["at_bound"] = [",".join(sorted(x)) for x in labels]
-    out["rc_source"] = "; ".join(sources)
-    return ext
-
-
-def _fits_for_pair(k: int, f: pd.DataFrame, ab_sets: list[set[str]], fully: np.ndarray, enough: int,
-                   fast: pd.DataFrame | None) -> tuple[pd.DataFrame, str]:
-    """The fits pair *k* of the table is built from, and how to say so (``rc_source``).
-
-    The fits with no parameter at a bound where there are *enough*; else those
-    that resolved pair k; for pair 1 the 1-RC refits of the short rests; else
-    (flagged) every fit.
-    """
-    names = {f"r{k}", f"tau{k}"}
-    ok_k = np.array([not (names & a) for a in ab_sets])
-    if fully.sum() >= enough:
-        return f[fully], "all"
-    if ok_k.sum() >= 2:
-        return f[ok_k], f"fits resolving pair {k}"
-    if k == 1 and fast is not None and len(fast) >= 2:
-        return fast, "1-RC refits of short rests (tau up to the rest length)"
-    return f, "fits with bounded parameters"
-
-
-def _add_bound_labels(labels: list[set[str]], use: pd.DataFrame, s_use: np.ndarray, left: np.ndarray,
-                      right: np.ndarray, names: set[str]) -> None:
-    """Add to each row's *labels* the bounded parameters (among *names*) of the fits it was built
-    from (the merged points *left* / *right* of :func:`.grid.points_to_grid`)."""
-    ab_use = ["" if "at_bound" not in use.columns else str(x or "") for x in
-              (use["at_bound"] if "at_bound" in use.columns else [""] * len(use))]
-    order = np.argsort(s_use, kind="stable")
-    so = s_use[order]
-    grp = np.concatenate([[0], np.cumsum(np.diff(so) > 0.02)]) if so.size else np.zeros(0, int)
-    ab_sorted = np.asarray(ab_use, dtype=object)[order]
-    for kk in range(len(labels)):
-        for g in {left[kk], right[kk]} - {-1}:
-            for a in ab_sorted[grp == g]:
-                labels[kk] |= {x for x in a.split(",") if x} & names
 
 
 # ------------------------------------------------------------------------------------ bandwidth
 
 def _bandwidth_columns(out: pd.DataFrame, test: TestAnalysis, grid: np.ndarray, n_rc: int,
                        max_extrapolation: float, threshold: float) -> None:
-    """Measured bandwidth (Hz) and its time constant, and the bandwidth of the table's model."""
-    out["bandwidth_Hz"] = np.nan
-    out["tau_min_s"] = np.nan
-    sp = test.spectra
-    if sp is not None and len(sp) and np.isfinite(sp["bandwidth_Hz"]).any():
-        ok = np.isfinite(sp["bandwidth_Hz"].to_numpy(float))
-        out["bandwidth_Hz"] = points_to_grid(sp["soc"].to_numpy(float)[ok], sp["bandwidth_Hz"].to_numpy(float)[ok],
-                                             grid, max_extrapolation=max_extrapolation)[0]
-        out["tau_min_s"] = 1.0 / out["bandwidth_Hz"]
-    rs = out[[f"r{k}_ohm" for k in range(1, n_rc + 1)]].to_numpy(float)
-    ts = out[[f"tau{k}_s" for k in range(1, n_rc + 1)]].to_numpy(float)
-    out["bandwidth_model_Hz"] = [_spectrum.model_bandwidth(rs[i], ts[i], threshold=threshold)
-                                 for i in range(grid.size)]
-    out["bandwidth_impedance_Hz"] = [_spectrum.impedance_bandwidth(rs[i], ts[i], threshold=threshold)
-                                     for i in range(grid.size)]
+    """Measured bandwidth (Hz), the model's as the data would show it, the analytic one and the
+    band the data resolve (:mod:`.bandwidth`)."""
+    from .bandwidth import bandwidth_columns
+    bandwidth_columns(out, test, grid, n_rc, threshold, max_extrapolation)
 
 
 # -------------------------------------------------------------------------------------- checks
