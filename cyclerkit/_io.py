@@ -19,12 +19,13 @@ from __future__ import annotations
 import contextlib
 import errno
 import json
+import math
 import os
 import shutil
 import tempfile
 import time
 from pathlib import Path
-from typing import Iterator
+from typing import Any, Iterator
 
 from .errors import CyclerkitError, OutputError
 
@@ -299,3 +300,20 @@ def _commit(tmp: Path, target: Path, *, no_clobber: bool, command: str) -> None:
                 p.unlink()
     os.replace(tmp / MANIFEST, target / MANIFEST)
     shutil.rmtree(tmp, ignore_errors=True)
+
+
+def jsonable(x: Any) -> Any:
+    """*x* in plain JSON types: dicts (string keys) and lists all the way down, numpy scalars and
+    arrays as Python numbers and lists, NaN and infinities as null (strict JSON has no NaN), paths
+    and anything else as text."""
+    if isinstance(x, dict):
+        return {str(k): jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [jsonable(v) for v in x]
+    if hasattr(x, "tolist") and not isinstance(x, (str, bytes)):  # numpy scalar or array
+        return jsonable(x.tolist())
+    if isinstance(x, float):
+        return x if math.isfinite(x) else None
+    if x is None or isinstance(x, (str, int, bool)):
+        return x
+    return str(x)

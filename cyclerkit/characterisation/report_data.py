@@ -30,14 +30,13 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pandas as pd
 
-from .._io import atomic_path, write_text_atomic
+from .._io import atomic_path, jsonable, write_text_atomic
 
 #: Sub-folder of the output folder holding the report data.
 FOLDER = "report_data"
@@ -76,20 +75,6 @@ def envelope_indices(values: list[np.ndarray], n_buckets: int = ENVELOPE_BUCKETS
         out.append(np.asarray(keep, int))
     idx = np.unique(np.concatenate(out))
     return idx[(idx >= 0) & (idx < n)]
-
-
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if hasattr(x, "tolist") and not isinstance(x, (str, bytes)):
-        return _jsonable(x.tolist())
-    if isinstance(x, float):
-        return x if math.isfinite(x) else None
-    if x is None or isinstance(x, (str, int, bool)):
-        return x
-    return str(x)
 
 
 def _test_context(result: Any, t: Any) -> dict:
@@ -133,7 +118,7 @@ def context(result: Any) -> dict:
                   "temperatures_C": f.temperatures_C, "n_points": f.n_points, "rmse_ln": f.rmse_ln,
                   "notes": list(getattr(f, "notes", []))}
     th = getattr(result, "thermal", None)
-    return _jsonable({"capacity_Ah": result.capacity_Ah, "n_rc": result.n_rc, "t_ref_C": result.t_ref_C,
+    return jsonable({"capacity_Ah": result.capacity_Ah, "n_rc": result.n_rc, "t_ref_C": result.t_ref_C,
                       "flags": list(result.flags), "tests": [_test_context(result, t) for t in result.tests],
                       "arrhenius": arr,
                       "thermal_report": th.report() if th is not None and hasattr(th, "report") else None})

@@ -26,21 +26,6 @@ def read_kwargs(args: argparse.Namespace) -> dict:
                 sign=getattr(args, "sign", None))
 
 
-def _jsonable(x: Any) -> Any:
-    """Plain JSON types: NaN and infinities become null, numpy scalars Python numbers."""
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if hasattr(x, "tolist") and not isinstance(x, (str, bytes)):  # numpy scalar or array
-        return _jsonable(x.tolist())
-    if isinstance(x, float):
-        return x if math.isfinite(x) else None
-    if x is None or isinstance(x, (str, int, bool)):
-        return x
-    return str(x)
-
-
 def emit(args: argparse.Namespace, summary: dict, text: str | Callable[[], str] | None = None) -> None:
     """Print a command's result: *summary* as JSON with ``--json``, else *text*.
 
@@ -48,7 +33,8 @@ def emit(args: argparse.Namespace, summary: dict, text: str | Callable[[], str] 
     """
     if getattr(args, "json", False):
         import json
-        print(json.dumps(_jsonable(summary), indent=2))
+        from .._io import jsonable  # stdlib only, but kept out of the CLI's start-up
+        print(json.dumps(jsonable(summary), indent=2))
     elif text is not None:
         print(text() if callable(text) else text)
 

@@ -20,7 +20,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from .._io import write_text_atomic
+from .._io import jsonable, write_text_atomic
 from ..errors import ConfigError, DataError, OutputError
 from .limits import CellRating, ClipReport, FormatLimits, check_profile_values, format_limits
 from .model import Profile, Schedule, Step, describe, resolve_c_rates, throughput_Ah, validate
@@ -238,7 +238,7 @@ def export(source: Drive | Schedule, targets: list[str], out_dir: str | Path, *,
                 p.replace(out / p.name)
                 final[t].append(shown / p.name)
         result.files = final
-        write_text_atomic(out / f"{_stem(sched, name)}_export.json", json.dumps(_jsonable(result.summary()), indent=1) + "\n")
+        write_text_atomic(out / f"{_stem(sched, name)}_export.json", json.dumps(jsonable(result.summary()), indent=1) + "\n")
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     return result
@@ -247,20 +247,6 @@ def export(source: Drive | Schedule, targets: list[str], out_dir: str | Path, *,
 def _stem(sched: Schedule, name: str | None) -> str:
     from ._text import safe_name
     return safe_name(name or sched.name)
-
-
-def _jsonable(x: Any) -> Any:
-    if isinstance(x, dict):
-        return {str(k): _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_jsonable(v) for v in x]
-    if isinstance(x, (np.floating, np.integer)):
-        return x.item()
-    if isinstance(x, float) and not math.isfinite(x):
-        return None
-    if isinstance(x, Path):
-        return str(x)
-    return x
 
 
 def _drive_steps(sched: Schedule) -> list[Step]:
