@@ -74,7 +74,15 @@ def row_texts(columns: list, decimals: list[int | None], *, sep: str = "\t", lin
             a = np.round(np.asarray(c, float), d) + 0.0  # + 0.0: no "-0"
             if not np.isfinite(a).all():
                 raise DataError("cannot write NaN or infinite values into a schedule file")
-            arrs.append(pc.cast(pa.array(a), pa.string()))
+            if a.size > 1 and a[0] == a[-1] and (a == a[0]).all():
+                # a constant column (the hold of a profile on a fixed grid): formatted once, by the
+                # same cast, and broadcast by the join
+                arrs.append(pc.cast(pa.array(a[:1]), pa.string())[0])
+            else:
+                arrs.append(pc.cast(pa.array(a), pa.string()))
+    if not any(isinstance(x, pa.Array) for x in arrs):
+        # every column constant: the join needs one array to give rows
+        arrs[0] = pa.array([arrs[0].as_py()] * n, pa.string())
     arrs.append(pa.scalar(line_end, pa.string()))
     # the separator goes between the fields, the line end after the last one
     rows = pc.binary_join_element_wise(*arrs[:-1], sep) if len(arrs) > 2 else arrs[0]
