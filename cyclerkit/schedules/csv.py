@@ -147,22 +147,37 @@ def read_csv_profile(path: str | Path) -> Profile:
 
 
 def _fast_csv(path: Path) -> Profile | None:
-    """pandas' C parser for a well-formed file (None: the line reader names the problem)."""
-    import pandas as pd
+    """pyarrow's multi-threaded reader for a well-formed file: ``#`` lines only before the header
+    (as cyclerkit writes them), numbers in every cell (None otherwise: the line reader then names
+    the problem)."""
+    import pyarrow as pa
+    import pyarrow.csv as pacsv
     try:
-        df = pd.read_csv(path, comment="#", encoding="utf-8-sig", skipinitialspace=True)
-    except (OSError, ValueError, pd.errors.ParserError, UnicodeDecodeError):
+        with open(path, "rb") as fh:
+            head = fh.read(1 << 16)
+        lines = head.split(b"\n")
+        skip = 0
+        while skip < len(lines) - 1 and lines[skip].lstrip().lstrip(b"\xef\xbb\xbf").startswith(b"#"):
+            skip += 1
+        if skip == len(lines) - 1:
+            return None
+        header = [h.strip() for h in lines[skip].decode("utf-8-sig").split(",")]
+        if len(set(header)) != len(header) or "time_s" not in header:
+            return None
+        qty = "current_A" if "current_A" in header else "power_W" if "power_W" in header else None
+        if qty is None:
+            return None
+        wanted = ["time_s", qty] + (["duration_s"] if "duration_s" in header else [])
+        table = pacsv.read_csv(path, read_options=pacsv.ReadOptions(skip_rows=skip + 1, column_names=header),
+                               convert_options=pacsv.ConvertOptions(
+                                   include_columns=wanted, column_types={c: pa.float64() for c in wanted}))
+    except (OSError, UnicodeDecodeError, pa.ArrowInvalid):
         return None
-    df.columns = [str(c).strip() for c in df.columns]
-    qty = "current_A" if "current_A" in df else "power_W" if "power_W" in df else None
-    if qty is None or "time_s" not in df or df.empty:
+    if table.num_rows == 0 or any(table[c].null_count for c in wanted):
         return None
-    try:
-        t = df["time_s"].to_numpy(float)
-        v = df[qty].to_numpy(float)
-        d = df["duration_s"].to_numpy(float) if "duration_s" in df else None
-    except (TypeError, ValueError):
-        return None
+    t = table["time_s"].to_numpy()
+    v = table[qty].to_numpy()
+    d = table["duration_s"].to_numpy() if "duration_s" in header else None
     if not (np.isfinite(t).all() and np.isfinite(v).all()) or (np.diff(t) <= 0).any():
         return None
     if d is None:
