@@ -49,7 +49,10 @@ def _common_options() -> argparse.ArgumentParser:
     return common
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(full: Sequence[str] | None = None) -> argparse.ArgumentParser:
+    """The parser; *full* names the sub-commands whose options are added (default: all).  The
+    others get their name and help line only: ``cyclerkit --help`` lists every command without
+    building 180 options it will not parse."""
     from . import __version__
     parser = argparse.ArgumentParser(
         prog="cyclerkit",
@@ -67,6 +70,9 @@ def build_parser() -> argparse.ArgumentParser:
             if exc.name == f"cyclerkit.commands.{name}":
                 continue
             raise
+        if full is not None and name not in full:
+            sub.add_parser(name, help=mod.HELP)
+            continue
         p = sub.add_parser(name, help=mod.HELP, description=getattr(mod, "DESCRIPTION", mod.HELP),
                            parents=[common], formatter_class=argparse.RawDescriptionHelpFormatter)
         mod.add_arguments(p)
@@ -112,7 +118,9 @@ def _sigterm(signum, frame):  # pragma: no cover - exercised by the kill tests i
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = build_parser()
+    words = list(sys.argv[1:] if argv is None else argv)
+    # the command is the first word that names one (the top-level options take no value)
+    parser = build_parser(full=[w for w in words if w in COMMANDS][:1])
     args = parser.parse_args(argv)
     if not getattr(args, "command", None):
         parser.print_help(sys.stderr)
