@@ -317,6 +317,21 @@ def test_known_start_soc_for_a_record_without_full_or_empty(cell):
     assert _rel(tab["r0_ohm"][m], tru["r0_ohm"][m]).max() < 0.03
 
 
+def test_a_capacity_from_a_partial_record_is_called_a_lower_bound(paper, cell):
+    """A record with no discharge from full to the cut-off: the capacity cyclerkit counts is only the
+    charge it moved (the PyBOP Samsung HPPC gave 0.018 Ah for a 3 Ah cell), and the flags must say so
+    instead of calling it a full discharge; a record with one must not get that flag."""
+    run = syn.paper_pulse_rest_test(cell, 25.0, return_run=True)
+    df = run.frame()
+    part = df.iloc[int(0.3 * len(df)):int(0.55 * len(df))].drop(columns=["step_count"], errors="ignore")
+    part = part.reset_index(drop=True)
+    r = characterise([part], temperatures_C=25.0, partial=True, thermal=False, validate=False)
+    assert r.capacity_Ah < 0.8 * cell.capacity_Ah
+    said = [f for f in r.flags if "lower bound of the cell's capacity" in f]
+    assert said and "--capacity-Ah" in said[0] and "full discharge" not in said[0].split("(")[0]
+    assert not [f for f in paper.flags if "lower bound of the cell's capacity" in f]
+
+
 def test_current_dependence_recovered_and_only_where_there_is_one(cell):
     # HPPC pulses at 2C (discharge), 0.75C (charge), SOC moves at 0.5C: three C-rate classes
     import dataclasses

@@ -217,10 +217,18 @@ def anchor_voltage_limits(tests: list[TestAnalysis], cap: float, user_capacity: 
                          f"{cap:.4g} Ah, which stops short of them by the over-potential at the test current). "
                          "The OCV table itself ends at the measured rests. Give --capacity-Ah to use the rated value")
         else:
-            not_anchored = (f"capacity {cap:.4g} Ah from the counted full discharge of the {ref.label} test, not "
-                         f"extended to the OCV limits ({'; '.join(e.notes)}): SOC 0 and 1 are the test's own "
-                         "empty and full states. A rest after the discharge to the cut-off would place SOC 0 "
-                         "where the relaxed voltage is the cut-off; --capacity-Ah overrides")
+            if getattr(getattr(ref, "capacity", None), "method", None) == "charge_span":
+                # no full discharge at all: the number is what this record happened to move
+                not_anchored = (f"capacity {cap:.4g} Ah is only the charge the {ref.label} test moved (no "
+                                f"discharge from full to the cut-off in it; voltage {v_min:.3f}..{v_max:.3f} V), a "
+                                "lower bound of the cell's capacity: every SOC in the tables is on that scale. "
+                                "Give the rated or measured capacity with --capacity-Ah (and --soc0 where the "
+                                "record does not start full)")
+            else:
+                not_anchored = (f"capacity {cap:.4g} Ah from the counted full discharge of the {ref.label} test, "
+                                f"not extended to the OCV limits ({'; '.join(e.notes)}): SOC 0 and 1 are the "
+                                "test's own empty and full states. A rest after the discharge to the cut-off would "
+                                "place SOC 0 where the relaxed voltage is the cut-off; --capacity-Ah overrides")
     for t in have:
         e = ends[id(t)]
         top = e.s_hi if e.s_hi is not None else 1.0
