@@ -27,9 +27,10 @@ formats were considered.
 """
 from __future__ import annotations
 
+import contextlib
 import os
 from pathlib import Path
-from typing import TYPE_CHECKING, Iterable
+from typing import TYPE_CHECKING, Iterable, Iterator
 
 from ..errors import CyclerkitError, ParseError, UnknownFormatError, UsageError
 from ..schema import RecordMetadata
@@ -70,6 +71,18 @@ MAGIC = (
     (b"NEWARE", "neware_ndax"),
 )
 
+
+
+@contextlib.contextmanager
+def _as_parse_error(p: Path) -> Iterator[None]:
+    """A reader bug or a library error on damaged input becomes a :class:`ParseError` naming the
+    file, never a raw traceback; cyclerkit's own errors and MemoryError pass as they are."""
+    try:
+        yield
+    except (CyclerkitError, MemoryError):
+        raise
+    except Exception as exc:
+        raise ParseError(str(p), f"could not be read ({type(exc).__name__}: {exc})") from exc
 
 def formats() -> dict[str, str]:
     """All format names cyclerkit can read, with a one-line description."""
@@ -198,19 +211,13 @@ def read(path: str | Path, format: str | None = None, *, tz: str = "UTC",
             p, record = Path(base), rec or None
     if sign is not None and sign not in SIGN_CHOICES:
         raise UsageError(f"sign must be one of {list(SIGN_CHOICES)}, not {sign!r}")
-    try:
+    with _as_parse_error(p):
         if cache:
             df, meta = _read_cached(p, cache, format=format, tz=tz, column_map=column_map, record=record,
                                     sheet=sheet, candidates=candidates, sign=sign)
         else:
             df, meta = _read(p, format, tz=tz, column_map=column_map, record=record, sheet=sheet,
                              candidates=candidates, sign=sign)
-    except CyclerkitError:
-        raise
-    except MemoryError:
-        raise
-    except Exception as exc:  # a reader bug or a library error on damaged input: never a raw traceback
-        raise ParseError(str(p), f"could not be read ({type(exc).__name__}: {exc})") from exc
     df.attrs["cyclerkit"] = meta.to_dict()
     return df, meta
 
@@ -235,14 +242,8 @@ def read_table(path: str | Path, format: str | None = None, **kwargs):
         return pa.Table.from_pandas(df, preserve_index=False), meta
     if kw["sign"] is not None and kw["sign"] not in SIGN_CHOICES:
         raise UsageError(f"sign must be one of {list(SIGN_CHOICES)}, not {kw['sign']!r}")
-    try:
+    with _as_parse_error(p):
         return _read(p, format, tz=tz, as_table=True, **kw)
-    except CyclerkitError:
-        raise
-    except MemoryError:
-        raise
-    except Exception as exc:  # see read()
-        raise ParseError(str(p), f"could not be read ({type(exc).__name__}: {exc})") from exc
 
 
 def _read(p: Path, format: str | None, *, tz: str, column_map, record, sheet, candidates, sign,
@@ -352,16 +353,10 @@ def iter_records(path: str | Path, record: str | None = None, *, tz: str = "UTC"
         yield "", df, meta
         return
     from .matlab import iter_mat_records
-    try:
+    with _as_parse_error(p):
         for name, df, meta in iter_mat_records(p, record, sign=sign):
             df.attrs["cyclerkit"] = meta.to_dict()
             yield name, df, meta
-    except CyclerkitError:
-        raise
-    except MemoryError:
-        raise
-    except Exception as exc:
-        raise ParseError(str(p), f"could not be read ({type(exc).__name__}: {exc})") from exc
 
 
 def list_records(path: str | Path) -> list[dict]:
@@ -373,18 +368,12 @@ def list_records(path: str | Path) -> list[dict]:
     for :func:`read`.  Every other file holds one record, named ``""``.
     """
     p = Path(path)
-    try:
+    with _as_parse_error(p):
         kind, _, _ = _detect(p)
         if kind == "matlab":
             from .matlab import list_mat_records
             return list_mat_records(p)
         df, _ = read(p)
-    except CyclerkitError:
-        raise
-    except MemoryError:
-        raise
-    except Exception as exc:
-        raise ParseError(str(p), f"could not be read ({type(exc).__name__}: {exc})") from exc
     t = df["test_time_second"].to_numpy()
     import numpy as np
     fin = t[np.isfinite(t)]
