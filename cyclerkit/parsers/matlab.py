@@ -70,6 +70,18 @@ def _is_record(node: dict) -> bool:
     return all(t in found for t in ("test_time_second", "voltage_volt", "current_ampere"))
 
 
+
+def _records(path: Path):
+    """The loaded file and its records; a ParseError naming the top-level variables where none
+    holds time, voltage and current vectors."""
+    tree = _load(path)
+    records = list_records(tree)
+    if not records:
+        top = [k for k in tree if not k.startswith("__")]
+        raise ParseError(str(path), f"no struct with time, voltage and current vectors found (top-level "
+                         f"variables: {top}); expected fields like Time/ProgTime, Voltage, Current")
+    return tree, records
+
 def list_records(tree: dict, prefix: str = "") -> list[str]:
     """Paths (``a/b/c``) of every record struct in a loaded .mat tree."""
     out: list[str] = []
@@ -146,12 +158,7 @@ def iter_mat_records(path: str | Path, record: str | None = None, *, sign: str |
         No record in the file, or none matches *record*.
     """
     path = Path(path)
-    tree = _load(path)
-    records = list_records(tree)
-    if not records:
-        top = [k for k in tree if not k.startswith("__")]
-        raise ParseError(str(path), f"no struct with time, voltage and current vectors found (top-level "
-                         f"variables: {top}); expected fields like Time/ProgTime, Voltage, Current")
+    tree, records = _records(path)
     chosen = select_records(records, record) if record else records
     if not chosen:
         raise ParseError(str(path), f"no record matches {record!r}; records: {_summary(records)}")
@@ -179,12 +186,7 @@ def read_mat(path: str | Path, *, record: str | None = None, sign: str | None = 
     (pandas.DataFrame, RecordMetadata)
     """
     path = Path(path)
-    tree = _load(path)
-    records = list_records(tree)
-    if not records:
-        top = [k for k in tree if not k.startswith("__")]
-        raise ParseError(str(path), f"no struct with time, voltage and current vectors found (top-level "
-                         f"variables: {top}); expected fields like Time/ProgTime, Voltage, Current")
+    tree, records = _records(path)
     chosen = records
     if record:
         chosen = select_records(records, record)

@@ -94,6 +94,16 @@ def _core(df: pd.DataFrame, *, first_cycle: int):
             step, cyc)
 
 
+
+def _step_capacity_Ah(t: np.ndarray, i: np.ndarray, step: np.ndarray) -> np.ndarray:
+    """Unsigned charge (Ah) accumulated within each step, restarting at every step change."""
+    n = len(t)
+    inc = np.abs(i) * np.diff(t, prepend=t[0]) / 3600.0
+    cum = np.cumsum(inc)
+    change = np.r_[True, step[1:] != step[:-1]]
+    base = np.maximum.accumulate(np.where(change, np.arange(n), 0))
+    return cum - cum[base] + inc[base]
+
 def _step_start(t: np.ndarray, step: np.ndarray) -> np.ndarray:
     change = np.r_[True, step[1:] != step[:-1]]
     idx = np.maximum.accumulate(np.where(change, np.arange(len(t)), 0))
@@ -109,13 +119,8 @@ def write_maccor_txt(df: pd.DataFrame, path: str | Path, *, signed: bool = False
     t, i, v, step, cyc = _core(df, first_cycle=0)
     state = np.where(i > 0, "C", np.where(i < 0, "D", "R"))
     st0 = _step_start(t, step)
-    dt = np.diff(t, prepend=t[0])
     # Amp-hr accumulates within a step, unsigned
-    inc = np.abs(i) * dt / 3600.0
-    cum = np.cumsum(inc)
-    change = np.r_[True, step[1:] != step[:-1]]
-    base = np.maximum.accumulate(np.where(change, np.arange(n), 0))
-    amp_hr = cum - cum[base] + inc[base]
+    amp_hr = _step_capacity_Ah(t, i, step)
     wall = pd.Timestamp(pd.to_datetime(start, format="%m/%d/%Y %H:%M:%S")) + pd.to_timedelta(t, unit="s")
     cols = {
         "Rec#": pa.array(np.arange(1, n + 1)),
@@ -128,7 +133,7 @@ def write_maccor_txt(df: pd.DataFrame, path: str | Path, *, signed: bool = False
         "Amps": _fmt(i if signed else np.abs(i), 10),
         "Volts": _fmt(v, 8),
         "State": pa.array(state),
-        "ES": pa.array(np.where(change, 0, 1)),
+        "ES": pa.array(np.where(np.r_[True, step[1:] != step[:-1]], 0, 1)),
         "DPt Time": pa.array(wall.strftime("%m/%d/%Y %H:%M:%S").to_numpy(dtype=object), type=pa.string()),
     }
     date = start.split()[0]
@@ -156,12 +161,7 @@ def write_neware_csv(df: pd.DataFrame, path: str | Path, *, start: str = "2024-0
     n = len(df)
     t, i, v, step, cyc = _core(df, first_cycle=1)
     st0 = _step_start(t, step)
-    dt = np.diff(t, prepend=t[0])
-    inc = np.abs(i) * dt / 3600.0
-    cum = np.cumsum(inc)
-    change = np.r_[True, step[1:] != step[:-1]]
-    base = np.maximum.accumulate(np.where(change, np.arange(n), 0))
-    cap = cum - cum[base] + inc[base]
+    cap = _step_capacity_Ah(t, i, step)
     kind = np.where(i > 0, "CC Chg", np.where(i < 0, "CC DChg", "Rest"))
     wall = pd.Timestamp(start) + pd.to_timedelta(np.round(t), unit="s")
     cols = {
