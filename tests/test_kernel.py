@@ -13,6 +13,7 @@ from cyclerkit.cell.driven import simulate_power, simulate_voltage
 from cyclerkit.cell.model import CellModel
 from cyclerkit.cell.reference import reference_cell
 from cyclerkit.cell.simulate import simulate
+from cyclerkit.errors import ConfigError
 
 
 def reference_loop(cell, t, x, *, mode, soc0, ambient, h0=0.0, thermal=True, i_lo=-math.inf, i_hi=math.inf,
@@ -148,7 +149,8 @@ def _cd_cell(**kw) -> CellModel:
                         for a in range(base.temperatures_C.size)])
     from dataclasses import replace
     return replace(base, current_dependence={"r0": ([0.0, 0.5, 1.5, 3.0], [1.0, 0.9, 0.75, 0.7]),
-                                             "r1": ([0.1, 1.0, 2.0, 4.0], factor3)}, **kw)
+                                             "r1": ([0.1, 1.0, 2.0, 4.0], factor3),
+                                             "tau2": ([0.0, 2.0, 4.0], [1.0, 1.6, 2.0])}, **kw)
 
 
 def test_current_dependent_resistance_equals_reference_loop():
@@ -193,3 +195,23 @@ def test_two_level_pulse_with_current_dependence_by_hand():
     # the voltage mode solves through the same factor: impose the voltage back
     v = simulate_voltage(cell, t, r.voltage_V, soc0=0.5, thermal=False)
     np.testing.assert_allclose(v.current_A, cur, rtol=1e-10)
+
+
+def test_current_dependent_time_constant_by_hand():
+    # one RC 10 mOhm; tau 20 s at 0 C rising linearly to 40 s at 2 C (clamped beyond): a 1 C
+    # pulse relaxes with tau 30 s, a 3 C pulse with 40 s
+    cell = CellModel.constant(3.0, r0_ohm=0.02, r_ohm=(0.01,), tau_s=(20.0,), ocv_V=3.7,
+                              heat_capacity_J_per_K=None)
+    from dataclasses import replace
+    cell = replace(cell, current_dependence={"tau1": ([0.0, 2.0], [1.0, 2.0])})
+    t = np.arange(0.0, 61.0)
+    for c_rate, tau in ((1.0, 30.0), (3.0, 40.0)):
+        r = simulate(cell, t, -3.0 * c_rate, soc0=0.5, thermal=False)
+        want = 3.7 - 3.0 * c_rate * (0.02 + 0.01 * (1 - np.exp(-t / tau)))
+        np.testing.assert_allclose(r.voltage_V, want, rtol=0, atol=1e-12)
+        got = cell.lookup(0.5, 25.0, current_A=-3.0 * c_rate)
+        assert float(got["tau1_s"]) == pytest.approx(tau, rel=1e-14)
+        assert float(got["c1_F"]) == pytest.approx(tau / 0.01, rel=1e-14)
+    assert float(cell.lookup(0.5, 25.0)["tau1_s"]) == 20.0           # no current: the table
+    with pytest.raises(ConfigError, match="tau1"):
+        replace(cell, current_dependence={"tau2": ([0.0, 2.0], [1.0, 2.0])})

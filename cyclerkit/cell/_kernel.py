@@ -293,6 +293,10 @@ def _loop(mode, dt, x, ta, s0, T0, h0, v0,
             if cd_any and cd_n[c + 1] > 0:
                 r *= _factor(c + 1, abs(i) * inv_cap, base, ws, wl, multi_t, nsp, cd_n, cd_axis, cd_tab)
             rk[c] = r
+            if cd_any and cd_n[nrc + 1 + c] > 0:
+                # the pair's time constant at this current (elements nrc+1.. of the cd tables)
+                tau[c] *= _factor(nrc + 1 + c, abs(i) * inv_cap, base, ws, wl, multi_t, nsp, cd_n, cd_axis,
+                                  cd_tab)
         # ---------------------------------------------------------- outputs
         q_heat = i * i * r0
         for c in range(nrc):

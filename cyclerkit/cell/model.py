@@ -137,13 +137,17 @@ class CellModel:
         Charge throughput (fraction of capacity) over which the hysteresis
         state switches branch (e-folding); 0 = instant switch.
     current_dependence : dict
-        Optional current dependence of resistances: element name (``"r0"``,
-        ``"r1"``, ...) -> ``(c_rate, factor)``, the C-rate axis (|I| /
+        Optional current dependence of resistances and time constants:
+        element name (``"r0"``, ``"r1"``, ..., ``"tau1"``, ...) ->
+        ``(c_rate, factor)``, the C-rate axis (|I| /
         capacity, 1/h, ascending, >= 2 points) and the factor applied to the
         table value, shape ``(n_c_rate,)`` or ``(nT, nSOC, n_c_rate)``
         (then linear in SOC and T like the tables), 1.0 at the lowest
         C-rate.  Linear in C-rate, clamped at both ends of the axis; applied
-        in every simulation mode and in the heat term.
+        in every simulation mode and in the heat term.  A time constant's
+        factor follows the fact that a pair's dynamics change with the
+        current (charge transfer and diffusion are non-linear), which a
+        resistance factor alone cannot express.
     name : str
         Free label.
     notes : list of str
@@ -250,9 +254,9 @@ class CellModel:
         shape = (self.temperatures_C.size, self.soc.size)
         for key, value in cd.items():
             name = str(key).lower()
-            if name != "r0" and not (name.startswith("r") and name[1:].isdigit() and 1 <= int(name[1:]) <= self.n_rc):
-                raise ConfigError(f"current_dependence key {key!r} is not a resistance of this model "
-                                  f"(r0..r{self.n_rc})")
+            if _cd_element(name, self.n_rc) is None:
+                raise ConfigError(f"current_dependence key {key!r} is not a resistance or time constant of "
+                                  f"this model (r0..r{self.n_rc}" + (f", tau1..tau{self.n_rc})" if self.n_rc else ")"))
             try:
                 axis, factor = value
             except (TypeError, ValueError):
@@ -269,7 +273,7 @@ class CellModel:
                 raise ConfigError(f"current_dependence[{name!r}] factor must be finite and > 0")
             if np.any(np.abs(factor[..., 0] - 1.0) > 1e-9):
                 raise ConfigError(f"current_dependence[{name!r}] factor must be 1.0 at the lowest C-rate "
-                                  f"({axis[0]:g} C): the tables hold the resistance there")
+                                  f"({axis[0]:g} C): the tables hold the value there")
             out[name] = (axis, factor)
         return out
 
@@ -305,13 +309,14 @@ class CellModel:
                                                        pad(ocv_d).ravel()]))
         self._ea = np.array([self.ea_J_per_mol.get("r0", 0.0)]
                             + [self.ea_J_per_mol.get(f"r{k + 1}", 0.0) for k in range(n)])
-        # current dependence per resistance element, (n_el, n_c_rate, nT*nSOC) like the tables
+        # current dependence per element (r0, r1..rn, tau1..taun), (n_el, n_c_rate, nT*nSOC) like
+        # the tables
         m = max([ax.size for ax, _ in self.current_dependence.values()], default=2)
-        self._cd_n = np.zeros(n + 1, dtype=np.int64)
-        self._cd_axis = np.zeros((n + 1, m))
-        self._cd_tab = np.ones((n + 1, m, self._ntp * self._nsp))
+        self._cd_n = np.zeros(2 * n + 1, dtype=np.int64)
+        self._cd_axis = np.zeros((2 * n + 1, m))
+        self._cd_tab = np.ones((2 * n + 1, m, self._ntp * self._nsp))
         for name, (axis, factor) in self.current_dependence.items():
-            e = int(name[1:])
+            e = _cd_element(name, n)
             self._cd_n[e] = axis.size
             self._cd_axis[e, : axis.size] = axis
             grid = np.broadcast_to(factor, (*self.ocv_V.shape, axis.size))
@@ -410,7 +415,7 @@ class CellModel:
         return tau, lo * np.exp(ea * extra) if has_ea else lo
 
     def _current_factor(self, element: int, current_A: np.ndarray, i, ws, tidx) -> np.ndarray:
-        """Current-dependence factor of resistance *element* (0 = R0) at
+        """Current-dependence factor of *element* (0 = R0, k = Rk, n_rc + k = tauk) at
         |current_A| (linear in C-rate, clamped; linear in SOC and T)."""
         axis = self._cd_axis[element, : self._cd_n[element]]
         c = np.clip(np.abs(current_A) / self.capacity_Ah, axis[0], axis[-1])
@@ -430,8 +435,8 @@ class CellModel:
         for a model with :attr:`current_dependence`, cell current (A).
 
         Vectorised; *soc*, *temperature_C* and *current_A* broadcast against
-        each other.  Without *current_A* the resistances are those of the
-        tables (the lowest C-rate, factor 1).
+        each other.  Without *current_A* the resistances and time constants
+        are those of the tables (the lowest C-rate, factor 1).
 
         Returns
         -------
@@ -450,9 +455,13 @@ class CellModel:
         tidx = self._temp_index(T)
         tau, R = self._dynamic(i, ws, tidx)
         if current_A is not None and self.current_dependence:
-            R = R.copy()
+            R, tau = R.copy(), tau.copy()
             for e in np.flatnonzero(self._cd_n):
-                R[e] *= self._current_factor(int(e), cur, i, ws, tidx)
+                f = self._current_factor(int(e), cur, i, ws, tidx)
+                if e <= self.n_rc:
+                    R[e] *= f
+                else:
+                    tau[e - self.n_rc - 1] *= f
         ocv = self._ocv_cols(i, ws, tidx)
         out: dict[str, np.ndarray] = {
             "ocv_V": ocv[0].reshape(shape),
@@ -540,3 +549,14 @@ class CellModel:
     def to_parameters(self) -> dict[str, Any]:
         """The model as a ``parameters.json`` dict (schema in :mod:`cyclerkit.cell.params_io`)."""
         return params_io.model_to_parameters(self)
+
+
+def _cd_element(name: str, n_rc: int) -> int | None:
+    """Index of a current-dependence element in the kernel's tables: ``r0`` 0, ``rk`` k,
+    ``tauk`` n_rc + k (k = 1..n_rc); None for a name that is not one of them."""
+    for prefix, offset in (("tau", n_rc), ("r", 0)):
+        if name.startswith(prefix) and name[len(prefix):].isdigit():
+            k = int(name[len(prefix):])
+            ok = 1 <= k <= n_rc or (prefix == "r" and k == 0)
+            return offset + k if ok else None
+    return None

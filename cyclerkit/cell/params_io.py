@@ -24,7 +24,7 @@ Written by ``cyclerkit characterise``, read by :meth:`CellModel.from_parameters`
       "thermal": { "heat_capacity_J_per_K": float|null, "thermal_resistance_K_per_W": float|null },
       "voltage_limits_V": [v_min, v_max],
       "hysteresis": { "soc_scale": float },
-      "current_dependence": { "r0": { "c_rate": [..], "factor": [..] }, "r1": {...} },
+      "current_dependence": { "r0": { "c_rate": [..], "factor": [..] }, "r1": {...}, "tau1": {...} },
       "validation": [ {"file": str, "rmse_mV": float, "max_error_mV": float} ],
       "source_files": [str] }
 
@@ -38,11 +38,11 @@ unless ``elements.r0`` is given; ``arrhenius``, ``thermal``,
 ``validation`` and ``source_files`` are optional.  An optional
 ``"hysteresis": {"soc_scale": float}`` sets :attr:`CellModel.hysteresis_soc_scale`.
 
-The optional ``current_dependence`` block makes resistances depend on the
-current magnitude (:attr:`CellModel.current_dependence`): per element
-(``r0``, ``r1``, ...) a C-rate axis ``c_rate`` (|I| / capacity, 1/h,
+The optional ``current_dependence`` block makes resistances and time constants
+depend on the current magnitude (:attr:`CellModel.current_dependence`): per
+element (``r0``, ``r1``, ..., ``tau1``, ...) a C-rate axis ``c_rate`` (|I| / capacity, 1/h,
 ascending, at least 2 points) and a ``factor`` that multiplies the table
-value, 1.0 at the lowest C-rate (the tables hold the resistance there),
+value, 1.0 at the lowest C-rate (the tables hold the value there),
 interpolated linearly in C-rate and clamped at both ends.  ``factor`` is
 either one list (same factor at every SOC and temperature) or nested lists
 ``[n_temperatures][n_soc][n_c_rate]`` on the model's grid: the tables'
@@ -231,7 +231,7 @@ def model_kwargs(d: Mapping[str, Any], where: str) -> dict[str, Any]:
     hyst = d.get("hysteresis") or {}
     cd_block = d.get("current_dependence") or {}
     if not isinstance(cd_block, Mapping):
-        raise ConfigError(f"{where}: 'current_dependence' must be an object of elements (r0, r1, ...)")
+        raise ConfigError(f"{where}: 'current_dependence' must be an object of elements (r0, r1, ..., tau1, ...)")
     current_dependence = {}
     for name, el in cd_block.items():
         if not isinstance(el, Mapping) or "c_rate" not in el or "factor" not in el:
