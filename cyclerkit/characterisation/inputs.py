@@ -240,6 +240,6 @@ def group_tests(recs: list[InputRecord], group_tolerance_K: float) -> list[TestA
         else:
             T, src = float(np.mean([recs[k].temperature_C for k in g])), recs[g[0]].temperature_source
         tests.append(TestAnalysis(temperature_C=T, temperature_source=src, files=[recs[k].name for k in g],
-                                  df=df, file_index=np.asarray([g[i] for i in fidx]), temperature_column=col,
+                                  df=df, file_index=np.asarray(g)[np.asarray(fidx, dtype=int)], temperature_column=col,
                                   metadata=metas))
     return tests
