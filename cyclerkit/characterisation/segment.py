@@ -467,11 +467,24 @@ def segment_steps(df: pd.DataFrame, *, rest_current_A: float | None = None,
 
 
 def _group_median(x: np.ndarray, group: np.ndarray, ngroups: int) -> np.ndarray:
-    """Median of *x* per group ignoring NaN (vectorised with one lexsort)."""
+    """Median of *x* per group ignoring NaN.
+
+    Rows of one group are usually contiguous (*group* non-decreasing, as the step of each
+    row is): then each group's two middle values are found by partitioning its slice,
+    O(n) overall; otherwise one lexsort of all rows."""
     ok = np.isfinite(x)
     xs, gs = x[ok], group[ok]
     out = np.full(ngroups, np.nan)
     if len(xs) == 0:
+        return out
+    if np.all(gs[1:] >= gs[:-1]):
+        counts = np.bincount(gs, minlength=ngroups)
+        first = np.concatenate(([0], np.cumsum(counts)[:-1]))
+        for g in np.flatnonzero(counts):
+            n, a = int(counts[g]), int(first[g])
+            lo, hi = (n - 1) // 2, n // 2
+            part = np.partition(xs[a:a + n], (lo, hi)) if n > 2 else np.sort(xs[a:a + n])
+            out[g] = 0.5 * (part[lo] + part[hi])
         return out
     order = np.lexsort((xs, gs))
     xs, gs = xs[order], gs[order]
