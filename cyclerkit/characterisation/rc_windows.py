@@ -36,10 +36,11 @@ def relaxation_window(df: pd.DataFrame, steps: pd.DataFrame, k: int) -> dict[str
         raise DataError(f"step {k} is not a rest directly after a CC step or pulse")
     t = df["test_time_second"].to_numpy(dtype=float)
     v = df["voltage_volt"].to_numpy(dtype=float)
-    i = np.nan_to_num(df["current_ampere"].to_numpy(dtype=float))
     a_l, b_l = int(steps["start_row"].iloc[k - 1]), int(steps["stop_row"].iloc[k - 1])
     a_r, b_r = int(steps["start_row"].iloc[k]), int(steps["stop_row"].iloc[k])
-    med = float(np.median(i[a_l:b_l]))
+    # current of the pulse and its rest only (rows a_l ..), NaN as 0: not a copy of the whole record
+    i_w = np.nan_to_num(df["current_ampere"].to_numpy(dtype=float)[a_l:b_r])
+    med = float(np.median(i_w[:b_l - a_l]))
     dt_l = float(steps["dt_median_s"].iloc[k - 1])
     if not np.isfinite(dt_l):
         dt_l = float(t[a_r] - t[b_l - 1])
@@ -54,7 +55,7 @@ def relaxation_window(df: pd.DataFrame, steps: pd.DataFrame, k: int) -> dict[str
     # skip rest samples still carrying part of the load current (ramp-down or late current logging)
     rest_tol = max(float(steps.attrs.get("rest_current_A", 0.0)), 0.02 * abs(med))
     first = a_r
-    while first < b_r - 1 and abs(i[first]) > rest_tol:
+    while first < b_r - 1 and abs(i_w[first - a_l]) > rest_tol:
         first += 1
     dt_first = np.diff(t[first:min(first + 6, b_r)])
     dt_first = dt_first[dt_first > 0]
