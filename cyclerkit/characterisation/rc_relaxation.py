@@ -125,7 +125,22 @@ def _vp_refine(t: np.ndarray, v: np.ndarray, tau0: np.ndarray, tau_min: float, t
         A, coef = lin(u)
         return A @ coef - v
 
-    sol = least_squares(res, u0, bounds=(np.full(len(u0), lo), np.full(len(u0), hi)), method="trf",
+    def jac(u):
+        # Golub-Pereyra derivative of the projected residual r = A c(u) - v with respect to
+        # log tau: column k of A is exp(-t / tau_k), so dA/du_k = exp(-t / tau_k) t / tau_k
+        A, coef = lin(u)
+        r = A @ coef - v
+        try:
+            Q = A @ np.linalg.inv(A.T @ A)
+        except np.linalg.LinAlgError:
+            Q = np.linalg.pinv(A).T
+        out = np.empty((len(t), len(u)))
+        for k in range(len(u)):
+            a = A[:, k + 1] * (t / np.exp(u[k]))
+            out[:, k] = coef[k + 1] * (a - Q @ (A.T @ a)) - (a @ r) * Q[:, k + 1]
+        return out
+
+    sol = least_squares(res, u0, jac=jac, bounds=(np.full(len(u0), lo), np.full(len(u0), hi)), method="trf",
                         x_scale=1.0, max_nfev=200)
     _, coef = lin(sol.x)
     tau = np.exp(sol.x)
@@ -236,7 +251,22 @@ def fit_relaxation(time_s: np.ndarray, voltage_V: np.ndarray, *, current_A: floa
         tau = np.array([pv[f"tau{k + 1}"] for k in range(n_rc)])
         return _relax_model(t, pv["ocv"], r, tau, current_A, pulse_duration_s) - v
 
-    res = lmfit.minimize(resid, params, method="leastsq", nan_policy="omit", **_LEASTSQ_OPTS)
+    def jac(p):
+        # analytic Jacobian (columns in the order the parameters were added: ocv, r1, tau1, r2, ...):
+        # one model evaluation per Levenberg-Marquardt step instead of 2 n_rc + 2
+        pv = p.valuesdict()
+        out = np.empty((t.size, 1 + 2 * n_rc))
+        out[:, 0] = 1.0
+        for k in range(n_rc):
+            rk, tk = pv[f"r{k + 1}"], pv[f"tau{k + 1}"]
+            e = np.exp(-t / tk)
+            eg = np.exp(-pulse_duration_s / tk)
+            g = -np.expm1(-pulse_duration_s / tk)
+            out[:, 1 + 2 * k] = current_A * g * e
+            out[:, 2 + 2 * k] = current_A * rk * e * (g * t - eg * pulse_duration_s) / tk ** 2
+        return out
+
+    res = lmfit.minimize(resid, params, method="leastsq", nan_policy="omit", Dfun=jac, **_LEASTSQ_OPTS)
     pv = res.params.valuesdict()
     r = np.array([pv[f"r{k + 1}"] for k in range(n_rc)])
     tau = np.array([pv[f"tau{k + 1}"] for k in range(n_rc)])
