@@ -141,21 +141,34 @@ def bandwidth_columns(out: pd.DataFrame, test: TestAnalysis, grid: np.ndarray, n
     test.rest_bandwidths = rb
     if not len(rb):
         return
+    # plain arrays in the loop, written to the table once (per-cell .loc writes cost ~1 ms each)
+    names = ("band_low_Hz", "band_high_Hz", "bandwidth_Hz", "tau_min_s", "bandwidth_model_Hz",
+             "bandwidth_analytic_Hz")
+    cols = {c: out[c].to_numpy(float).copy() for c in names}
+    source = out["bandwidth_source"].to_numpy(object).copy()
+    r_soc = rb["soc"].to_numpy(float)
+    r_lo, r_hi = rb["band_low_Hz"].to_numpy(float), rb["band_high_Hz"].to_numpy(float)
+    r_meas, r_model = rb["measured_Hz"].to_numpy(float), rb["model_Hz"].to_numpy(float)
+    r_an, r_pulse = rb["analytic_Hz"].to_numpy(float), rb["pulse_s"].to_numpy(float)
+    r_inside, r_step = rb["inside"].to_numpy(bool), rb["step"].to_numpy()
     for j, g in enumerate(grid):
-        near = rb[np.abs(rb["soc"].to_numpy(float) - g) <= max(max_extrapolation, 0.06)]
-        if not len(near):
+        near = np.flatnonzero(np.abs(r_soc - g) <= max(max_extrapolation, 0.06))
+        if not near.size:
             continue
         # the band resolved at this SOC: every rest near it
-        out.loc[j, "band_low_Hz"] = float(near["band_low_Hz"].min())
-        out.loc[j, "band_high_Hz"] = float(near["band_high_Hz"].max())
-        use = near[near["inside"] & np.isfinite(near["measured_Hz"])]
-        if not len(use):
+        cols["band_low_Hz"][j] = float(np.nanmin(r_lo[near]))
+        cols["band_high_Hz"][j] = float(np.nanmax(r_hi[near]))
+        use = near[r_inside[near] & np.isfinite(r_meas[near])]
+        if not use.size:
             continue
         # the rests after the longest pulses (the step responses), the nearest in SOC among them
-        use = use[use["pulse_s"] >= 0.5 * use["pulse_s"].max()]
-        pick = use.iloc[int(np.argmin(np.abs(use["soc"].to_numpy(float) - g)))]
-        out.loc[j, "bandwidth_Hz"] = pick["measured_Hz"]
-        out.loc[j, "tau_min_s"] = 1.0 / pick["measured_Hz"]
-        out.loc[j, "bandwidth_model_Hz"] = pick["model_Hz"]
-        out.loc[j, "bandwidth_analytic_Hz"] = pick["analytic_Hz"]
-        out.loc[j, "bandwidth_source"] = f"rest step {int(pick['step'])} after a {pick['pulse_s']:.4g} s step"
+        use = use[r_pulse[use] >= 0.5 * np.nanmax(r_pulse[use])]
+        k = int(use[int(np.argmin(np.abs(r_soc[use] - g)))])
+        cols["bandwidth_Hz"][j] = r_meas[k]
+        cols["tau_min_s"][j] = 1.0 / r_meas[k]
+        cols["bandwidth_model_Hz"][j] = r_model[k]
+        cols["bandwidth_analytic_Hz"][j] = r_an[k]
+        source[j] = f"rest step {int(r_step[k])} after a {r_pulse[k]:.4g} s step"
+    for c in names:
+        out[c] = cols[c]
+    out["bandwidth_source"] = source
