@@ -45,6 +45,7 @@ import pandas as pd
 from scipy.optimize import least_squares, nnls
 
 from ..errors import DataError
+from .rc_superpose import DIRECT_MAX_CHANGES, ChangeSuperposition
 
 #: Relative standard error above which a fitted time constant / resistance is not identified.
 MAX_REL_SE_TAU = 0.3
@@ -106,7 +107,10 @@ def rc_basis(t_eval: np.ndarray, t_change: np.ndarray, d_current: np.ndarray, ta
              lag: np.ndarray | None = None) -> np.ndarray:
     """``sum_j dI_j (1 - exp(-(t - t_j) / tau)) [t > t_j]``: the RC voltage per ohm (V/ohm).
 
-    *lag* is ``max(t - t_j, 0)`` (:func:`change_lag`), precomputed for repeated calls."""
+    *lag* is ``max(t - t_j, 0)`` (:func:`change_lag`), precomputed for repeated calls, or for
+    many changes their :class:`.rc_superpose.ChangeSuperposition` (:func:`_lags`)."""
+    if isinstance(lag, ChangeSuperposition):
+        return lag.value(tau_s)
     if lag is None:
         lag = change_lag(t_eval, t_change)
     return (-np.expm1(-lag / tau_s)) @ d_current
@@ -117,8 +121,18 @@ def change_lag(t_eval: np.ndarray, t_change: np.ndarray) -> np.ndarray:
     return np.maximum(t_eval[:, None] - t_change[None, :], 0.0)
 
 
+def _lags(t_eval: np.ndarray, t_change: np.ndarray, d_current: np.ndarray):
+    """:func:`change_lag` for a few current changes; for many (a CV decay, a dynamic profile)
+    the recursion of :mod:`.rc_superpose`, which needs no (samples x changes) matrix."""
+    if t_change.size <= DIRECT_MAX_CHANGES:
+        return change_lag(t_eval, t_change)
+    return ChangeSuperposition(t_eval, t_change, d_current)
+
+
 def _rc_basis_dtau(lag: np.ndarray, d_current: np.ndarray, tau_s: float) -> np.ndarray:
     """d rc_basis / d tau (per ohm)."""
+    if isinstance(lag, ChangeSuperposition):
+        return lag.dtau(tau_s)
     return (-lag / tau_s ** 2 * np.exp(-lag / tau_s)) @ d_current
 
 
@@ -245,7 +259,7 @@ def _prepare(time_s, current_A, voltage_V, ocv_V, boundary_rows, const_spans, se
     te = t[idx]
     return {"m_k": m_k, "t": t, "v": v, "ocv": ocv, "i": i, "t_ch": t_ch, "d_i": d_i, "span": span, "segs": segs,
             "dt_min": dt_min, "idx": idx, "ev": ev, "x": x, "te": te, "ve": v[idx], "oe": ocv[idx], "ie": i[idx],
-            "lag": change_lag(te, t_ch), "lag_ev": change_lag(t[ev], t_ch),
+            "lag": _lags(te, t_ch, d_i), "lag_ev": _lags(t[ev], t_ch, d_i),
             "H": hat_basis(x[idx], m_k, ocv_free_end) if m_k else np.zeros((idx.size, 0)),
             "H_ev": hat_basis(x[ev], m_k, ocv_free_end) if m_k else np.zeros((ev.size, 0))}
 
