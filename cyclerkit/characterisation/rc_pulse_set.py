@@ -377,7 +377,12 @@ def fit_pulse_set(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarr
     G = np.zeros((nl, nl))
     G[:nfix, :nfix] = Gff
 
-    def solve(tau):
+    # the same every evaluation: the ridge, and F'y without held resistances
+    ridge = 1e-12 * np.eye(nl)
+    held_r = any(rk is not None for rk in rfix)
+    Fy0 = F.T @ y0
+
+    def solve(tau, with_a: bool = True):
         phi = [rc_basis(te, t_ch, d_i, tk, lag) for tk in tau]
         y = y0 - sum((rfix[k] * phi[k] for k in range(n_rc) if rfix[k] is not None), np.zeros(y0.size))
         Phi = np.column_stack([phi[k] for k in free_r]) if free_r else np.zeros((y.size, 0))
@@ -386,13 +391,14 @@ def fit_pulse_set(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarr
         G[:nfix, nfix:] = FP
         G[nfix:, :nfix] = FP.T
         G[nfix:, nfix:] = Phi.T @ Phi
-        g = np.concatenate((F.T @ y, Phi.T @ y))
+        g = np.concatenate((F.T @ y if held_r else Fy0, Phi.T @ y))
         sc = np.maximum(np.sqrt(np.diag(G)), 1e-300)
         try:
-            coef = np.linalg.solve(G / np.outer(sc, sc) + 1e-12 * np.eye(sc.size), g / sc) / sc
+            coef = np.linalg.solve(G / np.outer(sc, sc) + ridge, g / sc) / sc
         except np.linalg.LinAlgError:
             coef = np.full(sc.size, -1.0)
-        A = np.column_stack((F, Phi))
+        # the design matrix only where the residual vector is wanted (not for the start grid)
+        A = np.column_stack((F, Phi)) if with_a else None
         # non-negative resistances: a few active-set passes on the normal equations (clamp the
         # negative ones at zero, solve for the rest)
         act = np.ones(sc.size, bool)
@@ -446,7 +452,7 @@ def fit_pulse_set(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarr
                 cands.append(np.clip(w[free_t], lo * 1.05, hi / 1.05))
         if not cands:
             cands = [np.geomspace(lo * 3, hi / 3, len(free_t))]
-        best = min(cands, key=lambda tt: (lambda tau: solve(tau)[1] + prior_cost(tau))(full_tau(np.log(tt))))
+        best = min(cands, key=lambda tt: (lambda tau: solve(tau, False)[1] + prior_cost(tau))(full_tau(np.log(tt))))
         sol = least_squares(resid, np.clip(np.log(best), ulo + 1e-6, uhi - 1e-6),
                             bounds=(np.full(len(free_t), ulo), np.full(len(free_t), uhi)), method="trf",
                             x_scale=1.0, max_nfev=100 * len(free_t))
