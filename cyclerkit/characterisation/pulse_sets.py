@@ -136,7 +136,8 @@ def ocv_path(ocv_points: pd.DataFrame, steps: pd.DataFrame, win: PulseSetWindow,
         return None
     st = steps["step"].to_numpy(int)
     s_before, s_after = int(st[win.first_step - 1]), int(st[win.last_step])
-    p = ocv_points.drop_duplicates("step").set_index(ocv_points.drop_duplicates("step")["step"].astype(int))
+    p = ocv_points.drop_duplicates("step")
+    p = p.set_index(p["step"].astype(int))
     if win.kind in ("open_start", "after_gap"):
         if v_start is None or s_after not in p.index:
             return None
