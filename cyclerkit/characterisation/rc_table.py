@@ -190,15 +190,16 @@ def rc_pair_columns(out: pd.DataFrame, test: TestAnalysis, grid: np.ndarray, n_r
         ab = use["at_bound"].fillna("").astype(str).to_numpy() if "at_bound" in use.columns else \
             np.array([""] * len(use))
         order = np.argsort(s_use, kind="stable")
+        r_k, s_o, labels_o, ab_o = out[f"r{k}_ohm"].to_numpy(float), s_use[order], labels[order], ab[order]
         for j in range(grid.size):
-            if not np.isfinite(out[f"r{k}_ohm"].iloc[j]):
+            if not np.isfinite(r_k[j]):
                 continue
             if not ident[j]:
                 interp[j] |= {f"r{k}", f"tau{k}"}
-            for m in _bracket(grid[j], s_use[order]):
-                from_[j].add(labels[order][m])
+            for m in _bracket(grid[j], s_o):
+                from_[j].add(labels_o[m])
                 if flag_bound:
-                    bounded[j] |= {x for x in ab[order][m].split(",") if x} & {f"r{k}", f"tau{k}"}
+                    bounded[j] |= {x for x in ab_o[m].split(",") if x} & {f"r{k}", f"tau{k}"}
     out["rc_interpolated"] = [",".join(sorted(x)) for x in interp]
     out["at_bound"] = [",".join(sorted(x)) for x in bounded]
     out["rc_from"] = ["; ".join(sorted(x)) for x in from_]
