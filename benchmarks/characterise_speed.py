@@ -3,8 +3,10 @@
 1. Builds a ~1,000,000-row pulse/rest test (the paper's test on the synthetic
    reference NMC cell, logged at 0.1 s throughout), and times the full
    characterisation (segmentation, capacity, SOC, OCV, R0, lmfit RC fits, ARX,
-   spectra, tables, thermal, validation simulation) -- target < 10 s on the
-   2-core machine.
+   spectra, tables, thermal, validation simulation, with the pulse-set fits) --
+   target < 5 s on the 2-core machine.  Wall time and CPU time
+   (``time.process_time``) are printed: on a shared machine the CPU time is the
+   steadier figure.
 2. Times ``ecm.simulate`` (2-RC, SOC/temperature lookup, thermal) on 1,000,000
    samples -- target well over 1e6 samples/s.
 
@@ -40,25 +42,28 @@ def main(argv=None) -> int:
     print(f"pulse/rest test: {len(df):,} rows over {span / 3600:.1f} h at {dt:.3f} s logging "
           f"(generated in {t_gen:.2f} s)")
 
-    best = np.inf
+    best = best_cpu = np.inf
     stages: list[tuple[str, float]] = []
     for _ in range(args.repeat):
         marks: list[tuple[str, float]] = []
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             # the progress callback doubles as a stage timer (it is called after each stage)
             res = characterise([df], temperatures_C=25.0,
-                               progress=lambda label, done, total: marks.append((label, time.perf_counter())))
-            el = time.perf_counter() - t0
+                               progress=lambda label, done, total: marks.append(
+                                   (label, time.perf_counter(), time.process_time())))
+            el, cpu = time.perf_counter() - t0, time.process_time() - c0
+        best_cpu = min(best_cpu, cpu)
         if el < best:
             best = el
-            stages = [(lab, t1 - t_prev) for (_, t_prev), (lab, t1) in zip(marks, marks[1:])]
+            stages = [(lab, t1 - t_prev, c1 - c_prev) for (_, t_prev, c_prev), (lab, t1, c1) in zip(marks, marks[1:])]
     tab = res.table()
-    print(f"full characterisation: {best:.2f} s  ({len(df) / best / 1e6:.2f} M rows/s; target < 10 s) -> "
+    print(f"full characterisation: {best:.2f} s wall, {best_cpu:.2f} s CPU  ({len(df) / best / 1e6:.2f} M rows/s; "
+          f"target < 5 s) -> "
           f"{len(res.tests[0].rc_fits)} RC fits, {len(res.tests[0].r0_points)} R0 edges, "
           f"validation RMSE {res.validation['rmse_mV'].iloc[0]:.2f} mV")
-    print("  stages: " + ", ".join(f"{lab} {dt:.2f} s" for lab, dt in stages))
+    print("  stages (wall / CPU): " + ", ".join(f"{lab} {dt:.2f} / {dc:.2f} s" for lab, dt, dc in stages))
     j = int(np.argmin(np.abs(tab["soc"] - 0.5)))
     print(f"  at SOC 0.5: R0 {tab['r0_ohm'][j] * 1e3:.2f} mOhm, R1 {tab['r1_ohm'][j] * 1e3:.2f} mOhm, "
           f"tau1 {tab['tau1_s'][j]:.1f} s, R2 {tab['r2_ohm'][j] * 1e3:.2f} mOhm, tau2 {tab['tau2_s'][j]:.0f} s")
