@@ -45,6 +45,7 @@ import pandas as pd
 from scipy.optimize import least_squares, nnls
 
 from ..errors import DataError
+from .rc_superpose import DIRECT_MAX_CHANGES, ChangeSuperposition
 
 #: Relative standard error above which a fitted time constant / resistance is not identified.
 MAX_REL_SE_TAU = 0.3
@@ -106,7 +107,10 @@ def rc_basis(t_eval: np.ndarray, t_change: np.ndarray, d_current: np.ndarray, ta
              lag: np.ndarray | None = None) -> np.ndarray:
     """``sum_j dI_j (1 - exp(-(t - t_j) / tau)) [t > t_j]``: the RC voltage per ohm (V/ohm).
 
-    *lag* is ``max(t - t_j, 0)`` (:func:`change_lag`), precomputed for repeated calls."""
+    *lag* is ``max(t - t_j, 0)`` (:func:`change_lag`), precomputed for repeated calls, or for
+    many changes their :class:`.rc_superpose.ChangeSuperposition` (:func:`_lags`)."""
+    if isinstance(lag, ChangeSuperposition):
+        return lag.value(tau_s)
     if lag is None:
         lag = change_lag(t_eval, t_change)
     return (-np.expm1(-lag / tau_s)) @ d_current
@@ -117,8 +121,18 @@ def change_lag(t_eval: np.ndarray, t_change: np.ndarray) -> np.ndarray:
     return np.maximum(t_eval[:, None] - t_change[None, :], 0.0)
 
 
+def _lags(t_eval: np.ndarray, t_change: np.ndarray, d_current: np.ndarray):
+    """:func:`change_lag` for a few current changes; for many (a CV decay, a dynamic profile)
+    the recursion of :mod:`.rc_superpose`, which needs no (samples x changes) matrix."""
+    if t_change.size <= DIRECT_MAX_CHANGES:
+        return change_lag(t_eval, t_change)
+    return ChangeSuperposition(t_eval, t_change, d_current)
+
+
 def _rc_basis_dtau(lag: np.ndarray, d_current: np.ndarray, tau_s: float) -> np.ndarray:
     """d rc_basis / d tau (per ohm)."""
+    if isinstance(lag, ChangeSuperposition):
+        return lag.dtau(tau_s)
     return (-lag / tau_s ** 2 * np.exp(-lag / tau_s)) @ d_current
 
 
@@ -245,7 +259,7 @@ def _prepare(time_s, current_A, voltage_V, ocv_V, boundary_rows, const_spans, se
     te = t[idx]
     return {"m_k": m_k, "t": t, "v": v, "ocv": ocv, "i": i, "t_ch": t_ch, "d_i": d_i, "span": span, "segs": segs,
             "dt_min": dt_min, "idx": idx, "ev": ev, "x": x, "te": te, "ve": v[idx], "oe": ocv[idx], "ie": i[idx],
-            "lag": change_lag(te, t_ch), "lag_ev": change_lag(t[ev], t_ch),
+            "lag": _lags(te, t_ch, d_i), "lag_ev": _lags(t[ev], t_ch, d_i),
             "H": hat_basis(x[idx], m_k, ocv_free_end) if m_k else np.zeros((idx.size, 0)),
             "H_ev": hat_basis(x[ev], m_k, ocv_free_end) if m_k else np.zeros((ev.size, 0))}
 
@@ -363,7 +377,12 @@ def fit_pulse_set(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarr
     G = np.zeros((nl, nl))
     G[:nfix, :nfix] = Gff
 
-    def solve(tau):
+    # the same every evaluation: the ridge, and F'y without held resistances
+    ridge = 1e-12 * np.eye(nl)
+    held_r = any(rk is not None for rk in rfix)
+    Fy0 = F.T @ y0
+
+    def solve(tau, with_a: bool = True):
         phi = [rc_basis(te, t_ch, d_i, tk, lag) for tk in tau]
         y = y0 - sum((rfix[k] * phi[k] for k in range(n_rc) if rfix[k] is not None), np.zeros(y0.size))
         Phi = np.column_stack([phi[k] for k in free_r]) if free_r else np.zeros((y.size, 0))
@@ -372,13 +391,14 @@ def fit_pulse_set(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarr
         G[:nfix, nfix:] = FP
         G[nfix:, :nfix] = FP.T
         G[nfix:, nfix:] = Phi.T @ Phi
-        g = np.concatenate((F.T @ y, Phi.T @ y))
+        g = np.concatenate((F.T @ y if held_r else Fy0, Phi.T @ y))
         sc = np.maximum(np.sqrt(np.diag(G)), 1e-300)
         try:
-            coef = np.linalg.solve(G / np.outer(sc, sc) + 1e-12 * np.eye(sc.size), g / sc) / sc
+            coef = np.linalg.solve(G / np.outer(sc, sc) + ridge, g / sc) / sc
         except np.linalg.LinAlgError:
             coef = np.full(sc.size, -1.0)
-        A = np.column_stack((F, Phi))
+        # the design matrix only where the residual vector is wanted (not for the start grid)
+        A = np.column_stack((F, Phi)) if with_a else None
         # non-negative resistances: a few active-set passes on the normal equations (clamp the
         # negative ones at zero, solve for the rest)
         act = np.ones(sc.size, bool)
@@ -432,7 +452,7 @@ def fit_pulse_set(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarr
                 cands.append(np.clip(w[free_t], lo * 1.05, hi / 1.05))
         if not cands:
             cands = [np.geomspace(lo * 3, hi / 3, len(free_t))]
-        best = min(cands, key=lambda tt: (lambda tau: solve(tau)[1] + prior_cost(tau))(full_tau(np.log(tt))))
+        best = min(cands, key=lambda tt: (lambda tau: solve(tau, False)[1] + prior_cost(tau))(full_tau(np.log(tt))))
         sol = least_squares(resid, np.clip(np.log(best), ulo + 1e-6, uhi - 1e-6),
                             bounds=(np.full(len(free_t), ulo), np.full(len(free_t), uhi)), method="trf",
                             x_scale=1.0, max_nfev=100 * len(free_t))
