@@ -55,32 +55,67 @@ _OPTIONS = dict(cache=True, nogil=True, error_model="numpy", fastmath={"contract
 # (the small helpers are inlined by LLVM; numba's own IR inlining only
 # lengthens the compilation)
 _jit = numba.njit(**_OPTIONS) if numba is not None else (lambda f: f)
+# the per-sample helpers are inlined in numba's IR: LLVM would not inline
+# all of them, and a call passes the continuation states through memory
+_inl = numba.njit(inline="always", **_OPTIONS) if numba is not None else (lambda f: f)
 
 
-@_jit
-def _exp_near(z, slot, ax, ae):
-    """exp(z), from the last exact value in *slot* of (ax, ae) when z is
-    within :data:`_NEAR` of its argument, else exactly (and kept there)."""
-    d = z - ax[slot]
+@_inl
+def _exp_near(z, x0, e0):
+    """(exp(z), x0, e0): continued from the last exact value e0 = exp(x0)
+    while z is within :data:`_NEAR` of x0, else exact (and the new x0, e0)."""
+    d = z - x0
     if -_NEAR < d < _NEAR:
-        return ae[slot] * (1.0 + d * (1.0 + d * (0.5 + d * (1.0 / 6.0 + d * (1.0 / 24.0 + d * (1.0 / 120.0))))))
+        return e0 * (1.0 + d * (1.0 + d * (0.5 + d * (1.0 / 6.0 + d * (1.0 / 24.0 + d * (1.0 / 120.0)))))), x0, e0
     v = math.exp(z)
-    ax[slot] = z
-    ae[slot] = v
-    return v
+    return v, z, v
 
 
-@_jit
-def _log_near(r, slot, inv_lr, lg):
-    """log(r) (r > 0), continued from the last exact value in *slot* when r
-    is within a relative :data:`_NEAR` of its argument (log1p series)."""
-    u = r * inv_lr[slot] - 1.0
+@_inl
+def _log_near(r, inv0, l0):
+    """(log(r), inv0, l0) for r > 0: continued from the last exact value
+    l0 = log(1/inv0) while r is within a relative :data:`_NEAR` of it
+    (log1p series), else exact (and the new inv0, l0)."""
+    u = r * inv0 - 1.0
     if -_NEAR < u < _NEAR:
-        return lg[slot] + u * (1.0 - u * (0.5 - u * (1.0 / 3.0 - u * (0.25 - u * 0.2))))
+        return l0 + u * (1.0 - u * (0.5 - u * (1.0 / 3.0 - u * (0.25 - u * 0.2)))), inv0, l0
     v = math.log(r)
-    inv_lr[slot] = 1.0 / r
-    lg[slot] = v
-    return v
+    return v, 1.0 / r, v
+
+
+@_inl
+def _lerp(a, b, c, d, ws, wl, multi_t):
+    """A table at the sample's bracket from its four corners (a, b: the
+    lower temperature row at the SOC bracket; c, d: the upper one): linear
+    in SOC, then in temperature.  (The helpers take values, not the tables:
+    a call with arrays that LLVM does not inline costs a reference-count
+    round trip per array.)"""
+    lo = (b - a) * ws + a
+    if multi_t:
+        hi = (d - c) * ws + c
+        lo = lo + (hi - lo) * wl
+    return lo
+
+
+@_inl
+def _resistance(a, b, c, d, ws, wg, multi_t, ea_extra, has_ea, li, lv, ex, ev):
+    """A resistance from its four table corners (as :func:`_lerp`): linear
+    in SOC on each table row, ln R linear in 1/T between rows, Arrhenius
+    beyond them (*ea_extra* = Ea/R x the 1/T beyond the range); with the
+    continuation states of its log (li, lv) and exp (ex, ev)."""
+    lo = (b - a) * ws + a
+    if multi_t:
+        hi = (d - c) * ws + c
+        g, li, lv = _log_near(hi / lo, li, lv)
+        expo = g * wg
+        if has_ea:
+            expo += ea_extra
+        f, ex, ev = _exp_near(expo, ex, ev)
+        lo = lo * f
+    elif has_ea:
+        f, ex, ev = _exp_near(ea_extra, ex, ev)
+        lo = lo * f
+    return lo, li, lv, ex, ev
 
 
 @_jit
@@ -126,7 +161,12 @@ def _loop(mode, dt, x, ta, s0, T0, h0, v0,
     ``dt[k]`` is the hold of sample k (n - 1 values).  Currents and
     powers > 0 charge.  Returns nothing; the output arrays have length n
     (``vrc``: (n_rc, n)), except those the mode does not fill: ``cur`` in
-    current mode, ``heat``, ``ocv``, ``r0o`` in the others.
+    current mode, ``heat``, ``ocv``, ``r0o`` in the others.  At most
+    :data:`MAX_RC` RC pairs.
+
+    The state of each RC pair (voltage, table values, continuation values
+    of its exp/log) lives in scalars, not in small arrays: LLVM keeps them
+    in registers only if no store to an output array may alias them.
     """
     n = x.size
     nrc = tau_tab.shape[0]
@@ -137,15 +177,35 @@ def _loop(mode, dt, x, ta, s0, T0, h0, v0,
         if cd_n[e] > 0:
             cd_any = True
     cd0 = cd_n[0] > 0
-    vk = v0.copy()
-    tau = np.empty(nrc)
-    rk = np.empty(nrc)
-    rb = np.empty(nrc + 1)
-    # exp slots: R elements 0..nrc, RC decays nrc+1..2 nrc, hysteresis 2 nrc + 1
-    ax = np.full(2 * nrc + 2, math.nan)
-    ae = np.empty(2 * nrc + 2)
-    inv_lr = np.full(nrc + 1, math.nan)
-    lg = np.empty(nrc + 1)
+    # per pair c (1..3): voltage, table tau and R, tau and R at the current, Ea/R
+    v1 = v0[0] if nrc > 0 else 0.0
+    v2 = v0[1] if nrc > 1 else 0.0
+    v3 = v0[2] if nrc > 2 else 0.0
+    ea0 = ea_r[0]
+    ea1 = ea_r[1] if nrc > 0 else 0.0
+    ea2 = ea_r[2] if nrc > 1 else 0.0
+    ea3 = ea_r[3] if nrc > 2 else 0.0
+    cd1 = nrc > 0 and cd_n[1] > 0
+    cd2 = nrc > 1 and cd_n[2] > 0
+    cd3 = nrc > 2 and cd_n[3] > 0
+    ct1 = nrc > 0 and cd_n[nrc + 1] > 0
+    ct2 = nrc > 1 and cd_n[nrc + 2] > 0
+    ct3 = nrc > 2 and cd_n[nrc + 3] > 0
+    t1 = t2 = t3 = 1.0
+    rb1 = rb2 = rb3 = 1.0
+    rk1 = rk2 = rk3 = 1.0
+    # continuation states (see _exp_near, _log_near), NaN: none yet: per
+    # resistance element its log ratio (lN) and its exp (eN), per pair its
+    # decay (dN), the hysteresis decay (eh)
+    nan = math.nan
+    l0i = l1i = l2i = l3i = nan
+    l0v = l1v = l2v = l3v = 0.0
+    e0x = e1x = e2x = e3x = nan
+    e0v = e1v = e2v = e3v = 0.0
+    d1x = d2x = d3x = nan
+    d1v = d2v = d3v = 0.0
+    ehx = nan
+    ehv = 0.0
     s = s0
     T = T0
     h = h0
@@ -193,46 +253,37 @@ def _loop(mode, dt, x, ta, s0, T0, h0, v0,
                 j = 0
                 extra = 1.0 / (T + kelvin) - xp[0]
         base = j * nsp + i_s if multi_t else i_s
-        for c in range(nrc):
-            a = tau_tab[c, base]
-            lo = (tau_tab[c, base + 1] - a) * ws + a
-            if multi_t:
-                b = tau_tab[c, base + nsp]
-                hi = (tau_tab[c, base + nsp + 1] - b) * ws + b
-                lo = lo + (hi - lo) * wl
-            tau[c] = lo
-        for c in range(nrc + 1):
-            a = r_tab[c, base]
-            lo = (r_tab[c, base + 1] - a) * ws + a
-            if multi_t:
-                b = r_tab[c, base + nsp]
-                hi = (r_tab[c, base + nsp + 1] - b) * ws + b
-                expo = _log_near(hi / lo, c, inv_lr, lg) * wg
-                if has_ea:
-                    expo += ea_r[c] * extra
-                lo = lo * _exp_near(expo, c, ax, ae)
-            elif has_ea:
-                lo = lo * _exp_near(ea_r[c] * extra, c, ax, ae)
-            rb[c] = lo
-        a = ocv_tab[0, base]
-        em = (ocv_tab[0, base + 1] - a) * ws + a
-        if multi_t:
-            b = ocv_tab[0, base + nsp]
-            em = em + ((ocv_tab[0, base + nsp + 1] - b) * ws + b - em) * wl
+        # the upper temperature row (the tables have >= 2 rows; unused with one temperature)
+        bt = base + nsp
+        r0b, l0i, l0v, e0x, e0v = _resistance(r_tab[0, base], r_tab[0, base + 1], r_tab[0, bt], r_tab[0, bt + 1],
+                 ws, wg, multi_t, ea0 * extra, has_ea,
+                                              l0i, l0v, e0x, e0v)
+        if nrc > 0:
+            t1 = _lerp(tau_tab[0, base], tau_tab[0, base + 1], tau_tab[0, bt], tau_tab[0, bt + 1], ws, wl, multi_t)
+            rb1, l1i, l1v, e1x, e1v = _resistance(r_tab[1, base], r_tab[1, base + 1], r_tab[1, bt], r_tab[1, bt + 1],
+                 ws, wg, multi_t, ea1 * extra, has_ea,
+                                                  l1i, l1v, e1x, e1v)
+            rk1 = rb1
+        if nrc > 1:
+            t2 = _lerp(tau_tab[1, base], tau_tab[1, base + 1], tau_tab[1, bt], tau_tab[1, bt + 1], ws, wl, multi_t)
+            rb2, l2i, l2v, e2x, e2v = _resistance(r_tab[2, base], r_tab[2, base + 1], r_tab[2, bt], r_tab[2, bt + 1],
+                 ws, wg, multi_t, ea2 * extra, has_ea,
+                                                  l2i, l2v, e2x, e2v)
+            rk2 = rb2
+        if nrc > 2:
+            t3 = _lerp(tau_tab[2, base], tau_tab[2, base + 1], tau_tab[2, bt], tau_tab[2, bt + 1], ws, wl, multi_t)
+            rb3, l3i, l3v, e3x, e3v = _resistance(r_tab[3, base], r_tab[3, base + 1], r_tab[3, bt], r_tab[3, bt + 1],
+                 ws, wg, multi_t, ea3 * extra, has_ea,
+                                                  l3i, l3v, e3x, e3v)
+            rk3 = rb3
+        em = _lerp(ocv_tab[0, base], ocv_tab[0, base + 1], ocv_tab[0, bt], ocv_tab[0, bt + 1], ws, wl, multi_t)
         if use_h and h != 0.0:
-            row = 1 if h > 0.0 else 2
-            a = ocv_tab[row, base]
-            eb = (ocv_tab[row, base + 1] - a) * ws + a
-            if multi_t:
-                b = ocv_tab[row, base + nsp]
-                eb = eb + ((ocv_tab[row, base + nsp + 1] - b) * ws + b - eb) * wl
-            em = em + h * (eb - em) if h > 0.0 else em + h * (em - eb)
-        sv = 0.0
-        for c in range(nrc):
-            sv += vk[c]
-        e_th = em - sv
+            if h > 0.0:
+                em = em + h * (_lerp(ocv_tab[1, base], ocv_tab[1, base + 1], ocv_tab[1, bt], ocv_tab[1, bt + 1], ws, wl, multi_t) - em)
+            else:
+                em = em + h * (em - _lerp(ocv_tab[2, base], ocv_tab[2, base + 1], ocv_tab[2, bt], ocv_tab[2, bt + 1], ws, wl, multi_t))
+        e_th = em - (v1 + v2 + v3)
         # ---------------------------------------------------------- current
-        r0b = rb[0]
         if mode == CURRENT:
             i = x[k]
             r0 = r0b * _factor(0, abs(i) * inv_cap, base, ws, wl, multi_t, nsp, cd_n, cd_axis,
@@ -288,20 +339,32 @@ def _loop(mode, dt, x, ta, s0, T0, h0, v0,
                     else:
                         i = 0.0
                         r0 = r0b
-        for c in range(nrc):
-            r = rb[c + 1]
-            if cd_any and cd_n[c + 1] > 0:
-                r *= _factor(c + 1, abs(i) * inv_cap, base, ws, wl, multi_t, nsp, cd_n, cd_axis, cd_tab)
-            rk[c] = r
-            if cd_any and cd_n[nrc + 1 + c] > 0:
-                # the pair's time constant at this current (elements nrc+1.. of the cd tables)
-                tau[c] *= _factor(nrc + 1 + c, abs(i) * inv_cap, base, ws, wl, multi_t, nsp, cd_n, cd_axis,
-                                  cd_tab)
+        if cd_any:
+            c_rate = abs(i) * inv_cap
+            if cd1:
+                rk1 = rb1 * _factor(1, c_rate, base, ws, wl, multi_t, nsp, cd_n, cd_axis, cd_tab)
+            if cd2:
+                rk2 = rb2 * _factor(2, c_rate, base, ws, wl, multi_t, nsp, cd_n, cd_axis, cd_tab)
+            if cd3:
+                rk3 = rb3 * _factor(3, c_rate, base, ws, wl, multi_t, nsp, cd_n, cd_axis, cd_tab)
+            # the pairs' time constants at this current (elements nrc+1.. of the cd tables)
+            if ct1:
+                t1 *= _factor(nrc + 1, c_rate, base, ws, wl, multi_t, nsp, cd_n, cd_axis, cd_tab)
+            if ct2:
+                t2 *= _factor(nrc + 2, c_rate, base, ws, wl, multi_t, nsp, cd_n, cd_axis, cd_tab)
+            if ct3:
+                t3 *= _factor(nrc + 3, c_rate, base, ws, wl, multi_t, nsp, cd_n, cd_axis, cd_tab)
         # ---------------------------------------------------------- outputs
         q_heat = i * i * r0
-        for c in range(nrc):
-            q_heat += vk[c] * vk[c] / rk[c]
-            vrc[c, k] = vk[c]
+        if nrc > 0:
+            q_heat += v1 * v1 / rk1
+            vrc[0, k] = v1
+        if nrc > 1:
+            q_heat += v2 * v2 / rk2
+            vrc[1, k] = v2
+        if nrc > 2:
+            q_heat += v3 * v3 / rk3
+            vrc[2, k] = v3
         volt[k] = e_th + i * r0
         soc[k] = s
         temp[k] = T
@@ -316,14 +379,24 @@ def _loop(mode, dt, x, ta, s0, T0, h0, v0,
             break
         # ---------------------------------------------------------- states
         d = dt[k]
-        for c in range(nrc):
-            a = _exp_near(-d / tau[c], nrc + 1 + c, ax, ae)
-            vk[c] = vk[c] * a - rk[c] * (1.0 - a) * i
+        if nrc > 0:
+            a, d1x, d1v = _exp_near(-d / t1, d1x, d1v)
+            v1 = v1 * a - rk1 * (1.0 - a) * i
+        if nrc > 1:
+            a, d2x, d2v = _exp_near(-d / t2, d2x, d2v)
+            v2 = v2 * a - rk2 * (1.0 - a) * i
+        if nrc > 2:
+            a, d3x, d3v = _exp_near(-d / t3, d3x, d3v)
+            v3 = v3 * a - rk3 * (1.0 - a) * i
         dq = eta * i * d if i > 0.0 else i * d
         s += dq / q
         if use_h and i != 0.0:
             sgn = 1.0 if i > 0.0 else -1.0
-            h = sgn + (h - sgn) * _exp_near(-abs(dq) * hk, 2 * nrc + 1, ax, ae) if hk > 0.0 else sgn
+            if hk > 0.0:
+                a, ehx, ehv = _exp_near(-abs(dq) * hk, ehx, ehv)
+                h = sgn + (h - sgn) * a
+            else:
+                h = sgn
         if thermal_on:
             if d != d_seen:
                 d_seen = d
