@@ -66,7 +66,7 @@ def _exp_near(z, x0, e0):
     while z is within :data:`_NEAR` of x0, else exact (and the new x0, e0)."""
     d = z - x0
     if -_NEAR < d < _NEAR:
-        return e0 * (1.0 + d * (1.0 + d * (0.5 + d * (1.0 / 6.0 + d * (1.0 / 24.0 + d * (1.0 / 120.0)))))), x0, e0
+        return e0 * (1.0 + d * (1.0 + d * (0.5 + d * (1.0 / 6.0 + d * (1.0 / 24.0))))), x0, e0
     v = math.exp(z)
     return v, z, v
 
@@ -171,6 +171,8 @@ def _loop(mode, dt, x, ta, s0, T0, h0, v0,
     n = x.size
     nrc = tau_tab.shape[0]
     nsp = sp.size
+    unsp = np.uint64(nsp)
+    one = np.uint64(1)
     ntp = tp.size
     cd_any = False
     for e in range(cd_n.size):
@@ -253,35 +255,35 @@ def _loop(mode, dt, x, ta, s0, T0, h0, v0,
                 j = 0
                 extra = 1.0 / (T + kelvin) - xp[0]
         base = j * nsp + i_s if multi_t else i_s
-        # the upper temperature row (the tables have >= 2 rows; unused with one temperature)
-        bt = base + nsp
-        r0b, l0i, l0v, e0x, e0v = _resistance(r_tab[0, base], r_tab[0, base + 1], r_tab[0, bt], r_tab[0, bt + 1],
-                 ws, wg, multi_t, ea0 * extra, has_ea,
+        # the bracket's four corners, unsigned: no negative-index wraparound per table read
+        # (the tables have >= 2 temperature rows; the upper one unused with one temperature)
+        c0 = np.uint64(base)
+        c1 = c0 + one
+        c2 = c0 + unsp
+        c3 = c2 + one
+        r0b, l0i, l0v, e0x, e0v = _resistance(r_tab[0, c0], r_tab[0, c1], r_tab[0, c2], r_tab[0, c3], ws, wg, multi_t, ea0 * extra, has_ea,
                                               l0i, l0v, e0x, e0v)
         if nrc > 0:
-            t1 = _lerp(tau_tab[0, base], tau_tab[0, base + 1], tau_tab[0, bt], tau_tab[0, bt + 1], ws, wl, multi_t)
-            rb1, l1i, l1v, e1x, e1v = _resistance(r_tab[1, base], r_tab[1, base + 1], r_tab[1, bt], r_tab[1, bt + 1],
-                 ws, wg, multi_t, ea1 * extra, has_ea,
+            t1 = _lerp(tau_tab[0, c0], tau_tab[0, c1], tau_tab[0, c2], tau_tab[0, c3], ws, wl, multi_t)
+            rb1, l1i, l1v, e1x, e1v = _resistance(r_tab[1, c0], r_tab[1, c1], r_tab[1, c2], r_tab[1, c3], ws, wg, multi_t, ea1 * extra, has_ea,
                                                   l1i, l1v, e1x, e1v)
             rk1 = rb1
         if nrc > 1:
-            t2 = _lerp(tau_tab[1, base], tau_tab[1, base + 1], tau_tab[1, bt], tau_tab[1, bt + 1], ws, wl, multi_t)
-            rb2, l2i, l2v, e2x, e2v = _resistance(r_tab[2, base], r_tab[2, base + 1], r_tab[2, bt], r_tab[2, bt + 1],
-                 ws, wg, multi_t, ea2 * extra, has_ea,
+            t2 = _lerp(tau_tab[1, c0], tau_tab[1, c1], tau_tab[1, c2], tau_tab[1, c3], ws, wl, multi_t)
+            rb2, l2i, l2v, e2x, e2v = _resistance(r_tab[2, c0], r_tab[2, c1], r_tab[2, c2], r_tab[2, c3], ws, wg, multi_t, ea2 * extra, has_ea,
                                                   l2i, l2v, e2x, e2v)
             rk2 = rb2
         if nrc > 2:
-            t3 = _lerp(tau_tab[2, base], tau_tab[2, base + 1], tau_tab[2, bt], tau_tab[2, bt + 1], ws, wl, multi_t)
-            rb3, l3i, l3v, e3x, e3v = _resistance(r_tab[3, base], r_tab[3, base + 1], r_tab[3, bt], r_tab[3, bt + 1],
-                 ws, wg, multi_t, ea3 * extra, has_ea,
+            t3 = _lerp(tau_tab[2, c0], tau_tab[2, c1], tau_tab[2, c2], tau_tab[2, c3], ws, wl, multi_t)
+            rb3, l3i, l3v, e3x, e3v = _resistance(r_tab[3, c0], r_tab[3, c1], r_tab[3, c2], r_tab[3, c3], ws, wg, multi_t, ea3 * extra, has_ea,
                                                   l3i, l3v, e3x, e3v)
             rk3 = rb3
-        em = _lerp(ocv_tab[0, base], ocv_tab[0, base + 1], ocv_tab[0, bt], ocv_tab[0, bt + 1], ws, wl, multi_t)
+        em = _lerp(ocv_tab[0, c0], ocv_tab[0, c1], ocv_tab[0, c2], ocv_tab[0, c3], ws, wl, multi_t)
         if use_h and h != 0.0:
             if h > 0.0:
-                em = em + h * (_lerp(ocv_tab[1, base], ocv_tab[1, base + 1], ocv_tab[1, bt], ocv_tab[1, bt + 1], ws, wl, multi_t) - em)
+                em = em + h * (_lerp(ocv_tab[1, c0], ocv_tab[1, c1], ocv_tab[1, c2], ocv_tab[1, c3], ws, wl, multi_t) - em)
             else:
-                em = em + h * (em - _lerp(ocv_tab[2, base], ocv_tab[2, base + 1], ocv_tab[2, bt], ocv_tab[2, bt + 1], ws, wl, multi_t))
+                em = em + h * (em - _lerp(ocv_tab[2, c0], ocv_tab[2, c1], ocv_tab[2, c2], ocv_tab[2, c3], ws, wl, multi_t))
         e_th = em - (v1 + v2 + v3)
         # ---------------------------------------------------------- current
         if mode == CURRENT:
