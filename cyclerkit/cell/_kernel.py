@@ -147,7 +147,7 @@ def _factor(e, c_rate, base, ws, wl, multi_t, nsp, cd_n, cd_axis, cd_tab):
 
 
 @_jit
-def _loop(mode, dt, x, ta, s0, T0, h0, v0,
+def _loop(mode, time, x, ta, s0, T0, h0, v0,
           sp, s_lo, s_hi, tp, t_lo, t_hi, xp, multi_t, kelvin,
           tau_tab, r_tab, ocv_tab, ea_r, has_ea,
           cd_n, cd_axis, cd_tab, inv_cap,
@@ -158,7 +158,8 @@ def _loop(mode, dt, x, ta, s0, T0, h0, v0,
 
     *mode* is :data:`CURRENT` (``x`` = cell current, A), :data:`POWER`
     (``x`` = cell power, W) or :data:`VOLTAGE` (``x`` = terminal voltage, V);
-    ``dt[k]`` is the hold of sample k (n - 1 values).  Currents and
+    sample k is held over ``time[k]..time[k + 1]`` (s); ``ta`` is the
+    ambient (degC) per sample, or one value for all.  Currents and
     powers > 0 charge.  Returns nothing; the output arrays have length n
     (``vrc``: (n_rc, n)), except those the mode does not fill: ``cur`` in
     current mode, ``heat``, ``ocv``, ``r0o`` in the others.  At most
@@ -170,6 +171,7 @@ def _loop(mode, dt, x, ta, s0, T0, h0, v0,
     """
     n = x.size
     nrc = tau_tab.shape[0]
+    ta_step = 1 if ta.size > 1 else 0
     nsp = sp.size
     unsp = np.uint64(nsp)
     one = np.uint64(1)
@@ -380,7 +382,7 @@ def _loop(mode, dt, x, ta, s0, T0, h0, v0,
         if k + 1 == n:
             break
         # ---------------------------------------------------------- states
-        d = dt[k]
+        d = time[k + 1] - time[k]
         if nrc > 0:
             a, d1x, d1v = _exp_near(-d / t1, d1x, d1v)
             v1 = v1 * a - rk1 * (1.0 - a) * i
@@ -403,13 +405,13 @@ def _loop(mode, dt, x, ta, s0, T0, h0, v0,
             if d != d_seen:
                 d_seen = d
                 a_t = math.exp(-d * inv_tc)
-            tgt = ta[k] + rt * q_heat
+            tgt = ta[k * ta_step] + rt * q_heat
             T = tgt + (T - tgt) * a_t
         elif follow_ambient:
-            T = ta[k + 1]
+            T = ta[(k + 1) * ta_step]
 
 
-def run(model: Any, mode: int, dt: np.ndarray, x: np.ndarray, ta: np.ndarray, *, soc0: float, T0: float,
+def run(model: Any, mode: int, time_s: np.ndarray, x: np.ndarray, ta: np.ndarray, *, soc0: float, T0: float,
         h0: float, v0: np.ndarray, use_h: bool, thermal_on: bool, follow_ambient: bool,
         i_lo: float = -math.inf, i_hi: float = math.inf, vmin: float = -math.inf,
         vmax: float = math.inf) -> dict[str, np.ndarray]:
@@ -432,7 +434,7 @@ def run(model: Any, mode: int, dt: np.ndarray, x: np.ndarray, ta: np.ndarray, *,
     rt = model.thermal_resistance_K_per_W or 0.0
     inv_tc = 1.0 / (rt * model.heat_capacity_J_per_K) if thermal_on else 0.0
     c = np.ascontiguousarray
-    _loop(int(mode), c(dt, dtype=float), c(x, dtype=float), c(ta, dtype=float), float(soc0), float(T0), float(h0),
+    _loop(int(mode), c(time_s, dtype=float), c(x, dtype=float), c(ta, dtype=float), float(soc0), float(T0), float(h0),
           c(v0, dtype=float), *model._kernel_tables, q, float(model.coulombic_efficiency), bool(use_h),
           1.0 / (q * hscale) if hscale > 0 else 0.0, bool(thermal_on), float(rt), float(inv_tc),
           bool(follow_ambient), float(i_lo), float(i_hi), float(vmin), float(vmax),

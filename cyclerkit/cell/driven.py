@@ -17,7 +17,7 @@ import numpy as np
 
 from ..errors import ConfigError, DataError
 from .model import CellModel
-from .simulate import _as_series, _check_time, _run
+from .simulate import _ambient, _check_time, _run
 
 
 @dataclass
@@ -93,7 +93,7 @@ class VoltageSimulationResult:
 
 
 def _initial(model: CellModel, n: int, ambient_C, temperature0_C, v_rc0_V) -> tuple[np.ndarray, float, np.ndarray]:
-    ta = _as_series(ambient_C, n, "ambient_C")
+    ta = _ambient(ambient_C, n)
     T0 = float(ta[0] if temperature0_C is None else temperature0_C)
     v0 = np.zeros(model.n_rc) if v_rc0_V is None else np.asarray(v_rc0_V, dtype=float).reshape(-1)
     if v0.size != model.n_rc:
@@ -161,7 +161,7 @@ def simulate_power(model: CellModel, time_s, power_W, *, n_series: int = 1, n_pa
     -------
     PowerSimulationResult
     """
-    t, p_pack, dt = _check_time(time_s, power_W, "power_W")
+    t, p_pack = _check_time(time_s, power_W, "power_W")
     if int(n_series) < 1 or int(n_parallel) < 1:
         raise ConfigError(f"n_series and n_parallel must be >= 1, got {n_series} x {n_parallel}")
     ns, npar = int(n_series), int(n_parallel)
@@ -169,7 +169,7 @@ def simulate_power(model: CellModel, time_s, power_W, *, n_series: int = 1, n_pa
     vmin = model.v_min_V if v_min_V is None else v_min_V
     vmax = model.v_max_V if v_max_V is None else v_max_V
     ilim = math.inf if current_limit_A is None else abs(float(current_limit_A)) / npar
-    out = _run(model, "POWER", dt, p_pack / (ns * npar), ta, soc0=soc0, T0=T0, v0=v0,
+    out = _run(model, "POWER", t, p_pack / (ns * npar), ta, soc0=soc0, T0=T0, v0=v0,
                hysteresis0=hysteresis0, thermal=thermal, hysteresis=hysteresis, temperature0_C=temperature0_C,
                i_lo=-ilim, i_hi=ilim, vmin=-math.inf if vmin is None else float(vmin),
                vmax=math.inf if vmax is None else float(vmax))
@@ -208,9 +208,9 @@ def simulate_voltage(model: CellModel, time_s, voltage_V, *, soc0: float, ambien
     -------
     VoltageSimulationResult
     """
-    t, target, dt = _check_time(time_s, voltage_V, "voltage_V")
+    t, target = _check_time(time_s, voltage_V, "voltage_V")
     ta, T0, v0 = _initial(model, t.size, ambient_C, temperature0_C, v_rc0_V)
-    out = _run(model, "VOLTAGE", dt, target, ta, soc0=soc0, T0=T0, v0=v0, hysteresis0=hysteresis0,
+    out = _run(model, "VOLTAGE", t, target, ta, soc0=soc0, T0=T0, v0=v0, hysteresis0=hysteresis0,
                thermal=thermal, hysteresis=hysteresis, temperature0_C=temperature0_C,
                i_lo=-math.inf if min_current_A is None else float(min_current_A),
                i_hi=math.inf if current_limit_A is None else float(current_limit_A))

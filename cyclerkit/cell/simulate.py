@@ -102,30 +102,38 @@ def _as_series(x, n: int, name: str) -> np.ndarray:
     return a
 
 
-def _check_time(time_s, current, name="current_A") -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _ambient(ambient_C, n: int) -> np.ndarray:
+    """The ambient as the kernel takes it: one value (a scalar: no array of
+    n copies to write and read) or n values, degC."""
+    a = np.asarray(ambient_C, dtype=float)
+    return a.reshape(1) if a.ndim == 0 else _as_series(a, n, "ambient_C")
+
+
+def _check_time(time_s, current, name="current_A") -> tuple[np.ndarray, np.ndarray]:
     t = np.asarray(time_s, dtype=float)
     if t.ndim != 1 or t.size == 0:
         raise DataError("time_s must be a non-empty 1-D array")
     i = _as_series(current, t.size, name)
     if not (np.all(np.isfinite(t)) and np.all(np.isfinite(i))):
         raise DataError(f"time_s and {name} must be finite (NaN/inf found)")
-    dt = np.diff(t)
-    if np.any(dt < 0):
-        k = int(np.flatnonzero(dt < 0)[0])
+    back = t[1:] < t[:-1]
+    if back.any():
+        k = int(np.flatnonzero(back)[0])
         raise DataError(f"time_s must be non-decreasing (goes back at sample {k + 1}: {t[k]} -> {t[k + 1]} s)")
-    return t, i, dt
+    return t, i
 
 
-def _run(model: CellModel, mode: str, dt: np.ndarray, x: np.ndarray, ta: np.ndarray, *, soc0: float, T0: float,
+def _run(model: CellModel, mode: str, t: np.ndarray, x: np.ndarray, ta: np.ndarray, *, soc0: float, T0: float,
          v0: np.ndarray, hysteresis0: float, thermal: bool, hysteresis: bool, temperature0_C: float | None,
          **limits: float) -> dict[str, np.ndarray]:
     """The compiled per-sample solve in *mode* (``"CURRENT"``, ``"POWER"``,
     ``"VOLTAGE"``); numba is imported on the first call.  Without a thermal
-    model the cell follows the ambient unless a start temperature is given."""
+    model the cell follows the ambient unless a start temperature is given.
+    *ta*: the ambient per sample or one value (:func:`_ambient`)."""
     from . import _kernel
 
     thermal_on = bool(thermal) and not model.isothermal
-    return _kernel.run(model, getattr(_kernel, mode), dt, x, ta, soc0=soc0, T0=T0, h0=float(hysteresis0), v0=v0,
+    return _kernel.run(model, getattr(_kernel, mode), t, x, ta, soc0=soc0, T0=T0, h0=float(hysteresis0), v0=v0,
                        use_h=bool(hysteresis) and model.has_hysteresis, thermal_on=thermal_on,
                        follow_ambient=not thermal_on and temperature0_C is None, **limits)
 
@@ -179,10 +187,10 @@ def simulate(model: CellModel, time_s, current_A, *, soc0: float, temperature0_C
     -------
     SimulationResult
     """
-    t, cur, dt = _check_time(time_s, current_A)
+    t, cur = _check_time(time_s, current_A)
     n = t.size
     nrc = model.n_rc
-    ta = _as_series(ambient_C, n, "ambient_C")
+    ta = _ambient(ambient_C, n)
     if chunk_size and n > max(int(chunk_size), 2):
         return _simulate_chunked(model, t, cur, ta, int(chunk_size), soc0=soc0, temperature0_C=temperature0_C,
                                  thermal=thermal, hysteresis=hysteresis, v_rc0_V=v_rc0_V,
@@ -191,7 +199,7 @@ def simulate(model: CellModel, time_s, current_A, *, soc0: float, temperature0_C
     v0 = np.zeros(nrc) if v_rc0_V is None else np.asarray(v_rc0_V, dtype=float).reshape(-1)
     if v0.size != nrc:
         raise DataError(f"v_rc0_V must have {nrc} values (one per RC pair), got {v0.size}")
-    out = _run(model, "CURRENT", dt, cur, ta, soc0=soc0, T0=T0, v0=v0, hysteresis0=hysteresis0, thermal=thermal,
+    out = _run(model, "CURRENT", t, cur, ta, soc0=soc0, T0=T0, v0=v0, hysteresis0=hysteresis0, thermal=thermal,
                hysteresis=hysteresis, temperature0_C=temperature0_C)
     return SimulationResult(time_s=t, current_A=cur, voltage_V=out["voltage"], soc=out["soc"],
                             temperature_C=out["temperature"], v_rc_V=out["v_rc"], heat_W=out["heat"],
@@ -208,8 +216,8 @@ def _simulate_chunked(model, t, cur, ta, chunk, *, soc0, temperature0_C, thermal
     a = 0
     while True:
         b = min(a + chunk, n)
-        r = simulate(model, t[a:b], cur[a:b], ambient_C=ta[a:b], thermal=thermal, hysteresis=hysteresis,
-                     **state)
+        r = simulate(model, t[a:b], cur[a:b], ambient_C=ta[0] if ta.size == 1 else ta[a:b], thermal=thermal,
+                     hysteresis=hysteresis, **state)
         parts.append((r, 0 if a == 0 else 1))
         if b == n:
             break
