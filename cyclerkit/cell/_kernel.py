@@ -60,7 +60,7 @@ _jit = numba.njit(**_OPTIONS) if numba is not None else (lambda f: f)
 _inl = numba.njit(inline="always", **_OPTIONS) if numba is not None else (lambda f: f)
 
 
-@_inl
+@_jit
 def _exp_near(z, x0, e0):
     """(exp(z), x0, e0): continued from the last exact value e0 = exp(x0)
     while z is within :data:`_NEAR` of x0, else exact (and the new x0, e0)."""
@@ -71,7 +71,7 @@ def _exp_near(z, x0, e0):
     return v, z, v
 
 
-@_inl
+@_jit
 def _log_near(r, inv0, l0):
     """(log(r), inv0, l0) for r > 0: continued from the last exact value
     l0 = log(1/inv0) while r is within a relative :data:`_NEAR` of it
@@ -189,6 +189,9 @@ def _loop(mode, time, x, ta, s0, T0, h0, v0,
     ea1 = ea_r[1] if nrc > 0 else 0.0
     ea2 = ea_r[2] if nrc > 1 else 0.0
     ea3 = ea_r[3] if nrc > 2 else 0.0
+    # the pairs' resistance elements, typed as plain integers: a literal argument would
+    # compile a specialisation of _factor per element
+    er1, er2, er3 = np.int64(1), np.int64(2), np.int64(3)
     cd1 = nrc > 0 and cd_n[1] > 0
     cd2 = nrc > 1 and cd_n[2] > 0
     cd3 = nrc > 2 and cd_n[3] > 0
@@ -346,11 +349,11 @@ def _loop(mode, time, x, ta, s0, T0, h0, v0,
         if cd_any:
             c_rate = abs(i) * inv_cap
             if cd1:
-                rk1 = rb1 * _factor(1, c_rate, base, ws, wl, multi_t, nsp, cd_n, cd_axis, cd_tab)
+                rk1 = rb1 * _factor(er1, c_rate, base, ws, wl, multi_t, nsp, cd_n, cd_axis, cd_tab)
             if cd2:
-                rk2 = rb2 * _factor(2, c_rate, base, ws, wl, multi_t, nsp, cd_n, cd_axis, cd_tab)
+                rk2 = rb2 * _factor(er2, c_rate, base, ws, wl, multi_t, nsp, cd_n, cd_axis, cd_tab)
             if cd3:
-                rk3 = rb3 * _factor(3, c_rate, base, ws, wl, multi_t, nsp, cd_n, cd_axis, cd_tab)
+                rk3 = rb3 * _factor(er3, c_rate, base, ws, wl, multi_t, nsp, cd_n, cd_axis, cd_tab)
             # the pairs' time constants at this current (elements nrc+1.. of the cd tables)
             if ct1:
                 t1 *= _factor(nrc + 1, c_rate, base, ws, wl, multi_t, nsp, cd_n, cd_axis, cd_tab)
