@@ -14,10 +14,18 @@ brackets and weights): SOC and temperature linear, clamped at the grid ends;
 activation energy is given.  Two things make it cheap without changing the
 result beyond rounding: the SOC and temperature brackets are found by
 walking from the previous sample's bracket, and ``exp``/``log`` are
-continued from their last exact value by a 5-term series while their
-argument stays within :data:`_NEAR` of it (truncation error < 2e-19,
-below double rounding; every series step starts from an exact value, so
-nothing accumulates).
+continued from their last exact value by a short series while their
+argument stays within :data:`_NEAR` of it (truncation error < 1e-17
+relative, below double rounding; every series step starts from an exact
+value, so nothing accumulates).
+
+Speed (issue 11): the state of each RC pair (its voltage, table values and
+continuation values) lives in scalars, not in small arrays, for up to
+:data:`MAX_RC` pairs: LLVM keeps scalars in registers, while small arrays
+are reloaded after every store to an output array that might alias them.
+The per-sample helpers take values, never arrays (a call with arrays that
+is not inlined costs a reference-count round trip per array), and the two
+that LLVM would not inline are inlined in numba's IR.
 
 numba is imported with this module, which the simulators import on their
 first call (importing the cell wing stays cheap).  The loop is compiled once
@@ -43,6 +51,8 @@ except ImportError:  # pragma: no cover - numba is a dependency; a platform it d
 
 #: simulation modes of :func:`_loop`
 CURRENT, POWER, VOLTAGE = 0, 1, 2
+#: RC pairs the loop carries (CellModel allows no more)
+MAX_RC = 3
 #: fixed-point passes for the current-dependent R0 inside one sample
 _CD_ITERATIONS = 60
 #: |argument change| below which exp and log are continued by a series
@@ -53,10 +63,9 @@ _NEAR = 1e-3
 # which only round less
 _OPTIONS = dict(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
 # (the small helpers are inlined by LLVM; numba's own IR inlining only
-# lengthens the compilation)
+# lengthens the compilation, so it is kept for the two LLVM leaves as calls:
+# a call spills every live float register and returns its tuple in memory)
 _jit = numba.njit(**_OPTIONS) if numba is not None else (lambda f: f)
-# the per-sample helpers are inlined in numba's IR: LLVM would not inline
-# all of them, and a call passes the continuation states through memory
 _inl = numba.njit(inline="always", **_OPTIONS) if numba is not None else (lambda f: f)
 
 
@@ -266,29 +275,32 @@ def _loop(mode, time, x, ta, s0, T0, h0, v0,
         c1 = c0 + one
         c2 = c0 + unsp
         c3 = c2 + one
-        r0b, l0i, l0v, e0x, e0v = _resistance(r_tab[0, c0], r_tab[0, c1], r_tab[0, c2], r_tab[0, c3], ws, wg, multi_t, ea0 * extra, has_ea,
+        r0b, l0i, l0v, e0x, e0v = _resistance(r_tab[0, c0], r_tab[0, c1], r_tab[0, c2], r_tab[0, c3],
+                                              ws, wg, multi_t, ea0 * extra, has_ea,
                                               l0i, l0v, e0x, e0v)
         if nrc > 0:
             t1 = _lerp(tau_tab[0, c0], tau_tab[0, c1], tau_tab[0, c2], tau_tab[0, c3], ws, wl, multi_t)
-            rb1, l1i, l1v, e1x, e1v = _resistance(r_tab[1, c0], r_tab[1, c1], r_tab[1, c2], r_tab[1, c3], ws, wg, multi_t, ea1 * extra, has_ea,
+            rb1, l1i, l1v, e1x, e1v = _resistance(r_tab[1, c0], r_tab[1, c1], r_tab[1, c2], r_tab[1, c3],
+                                                  ws, wg, multi_t, ea1 * extra, has_ea,
                                                   l1i, l1v, e1x, e1v)
             rk1 = rb1
         if nrc > 1:
             t2 = _lerp(tau_tab[1, c0], tau_tab[1, c1], tau_tab[1, c2], tau_tab[1, c3], ws, wl, multi_t)
-            rb2, l2i, l2v, e2x, e2v = _resistance(r_tab[2, c0], r_tab[2, c1], r_tab[2, c2], r_tab[2, c3], ws, wg, multi_t, ea2 * extra, has_ea,
+            rb2, l2i, l2v, e2x, e2v = _resistance(r_tab[2, c0], r_tab[2, c1], r_tab[2, c2], r_tab[2, c3],
+                                                  ws, wg, multi_t, ea2 * extra, has_ea,
                                                   l2i, l2v, e2x, e2v)
             rk2 = rb2
         if nrc > 2:
             t3 = _lerp(tau_tab[2, c0], tau_tab[2, c1], tau_tab[2, c2], tau_tab[2, c3], ws, wl, multi_t)
-            rb3, l3i, l3v, e3x, e3v = _resistance(r_tab[3, c0], r_tab[3, c1], r_tab[3, c2], r_tab[3, c3], ws, wg, multi_t, ea3 * extra, has_ea,
+            rb3, l3i, l3v, e3x, e3v = _resistance(r_tab[3, c0], r_tab[3, c1], r_tab[3, c2], r_tab[3, c3],
+                                                  ws, wg, multi_t, ea3 * extra, has_ea,
                                                   l3i, l3v, e3x, e3v)
             rk3 = rb3
         em = _lerp(ocv_tab[0, c0], ocv_tab[0, c1], ocv_tab[0, c2], ocv_tab[0, c3], ws, wl, multi_t)
         if use_h and h != 0.0:
-            if h > 0.0:
-                em = em + h * (_lerp(ocv_tab[1, c0], ocv_tab[1, c1], ocv_tab[1, c2], ocv_tab[1, c3], ws, wl, multi_t) - em)
-            else:
-                em = em + h * (em - _lerp(ocv_tab[2, c0], ocv_tab[2, c1], ocv_tab[2, c2], ocv_tab[2, c3], ws, wl, multi_t))
+            row = 1 if h > 0.0 else 2
+            eb = _lerp(ocv_tab[row, c0], ocv_tab[row, c1], ocv_tab[row, c2], ocv_tab[row, c3], ws, wl, multi_t)
+            em = em + h * (eb - em) if h > 0.0 else em + h * (em - eb)
         e_th = em - (v1 + v2 + v3)
         # ---------------------------------------------------------- current
         if mode == CURRENT:
@@ -423,6 +435,8 @@ def run(model: Any, mode: int, time_s: np.ndarray, x: np.ndarray, ta: np.ndarray
     ``h``, ``v_rc`` and, in current mode, ``heat``, ``ocv``, ``r0``, in the
     others ``current``, ``current_limited``, ``voltage_limited``,
     ``power_limited``."""
+    if model.n_rc > MAX_RC:  # pragma: no cover - CellModel refuses more
+        raise ValueError(f"the kernel carries at most {MAX_RC} RC pairs, got {model.n_rc}")
     n = x.size
     out = {name: np.empty(n) for name in ("voltage", "soc", "temperature", "h")}
     out["v_rc"] = np.empty((model.n_rc, n))
