@@ -215,3 +215,33 @@ def test_current_dependent_time_constant_by_hand():
     assert float(cell.lookup(0.5, 25.0)["tau1_s"]) == 20.0           # no current: the table
     with pytest.raises(ConfigError, match="tau1"):
         replace(cell, current_dependence={"tau2": ([0.0, 2.0], [1.0, 2.0])})
+
+
+@pytest.mark.parametrize("thermal", [True, False])
+def test_scalar_ambient_equals_the_same_ambient_per_sample(thermal):
+    # a scalar ambient reaches the kernel as one value, an array as n values: same run, bit for bit,
+    # in every mode and through the chunked path
+    rng = np.random.default_rng(3)
+    cell = reference_cell("nmc", n_rc=2)
+    t = _record(rng, 300)
+    cur = np.repeat(rng.uniform(-9.0, 6.0, 15), 20)
+    flat = np.full(t.size, 31.0)
+    a = simulate(cell, t, cur, soc0=0.5, ambient_C=31.0, thermal=thermal)
+    b = simulate(cell, t, cur, soc0=0.5, ambient_C=flat, thermal=thermal)
+    for name in ("voltage_V", "temperature_C", "heat_W", "v_rc_V"):
+        np.testing.assert_array_equal(getattr(a, name), getattr(b, name))
+    assert (a.temperature_C.max() > 31.5) == thermal                 # heats up, or follows the ambient
+    c = simulate(cell, t, cur, soc0=0.5, ambient_C=31.0, thermal=thermal, chunk_size=70)
+    np.testing.assert_allclose(c.voltage_V, a.voltage_V, rtol=1e-12)
+    np.testing.assert_allclose(c.temperature_C, a.temperature_C, rtol=0, atol=1e-9)
+    p = a.current_A * a.voltage_V
+    pa = simulate_power(cell, t, p, soc0=0.5, ambient_C=31.0, thermal=thermal, v_min_V=0.0, v_max_V=10.0)
+    pb = simulate_power(cell, t, p, soc0=0.5, ambient_C=flat, thermal=thermal, v_min_V=0.0, v_max_V=10.0)
+    np.testing.assert_array_equal(pa.cell_current_A, pb.cell_current_A)
+    np.testing.assert_allclose(pa.cell_current_A, cur, rtol=1e-9, atol=1e-9)
+    va = simulate_voltage(cell, t, a.voltage_V, soc0=0.5, ambient_C=31.0, thermal=thermal)
+    np.testing.assert_allclose(va.current_A, cur, rtol=1e-9, atol=1e-9)
+    if not thermal:                                                  # the cell follows a varying ambient
+        ramp = np.linspace(10.0, 40.0, t.size)
+        np.testing.assert_array_equal(simulate(cell, t, cur, soc0=0.5, ambient_C=ramp, thermal=False).temperature_C,
+                                      ramp)
