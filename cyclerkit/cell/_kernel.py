@@ -62,9 +62,10 @@ _NEAR = 1e-3
 # positive table value or a non-zero sum); contract: fused multiply-adds,
 # which only round less
 _OPTIONS = dict(cache=True, nogil=True, error_model="numpy", fastmath={"contract"})
-# (the small helpers are inlined by LLVM; numba's own IR inlining only
-# lengthens the compilation, so it is kept for the two LLVM leaves as calls:
-# a call spills every live float register and returns its tuple in memory)
+# the exp/log helpers are inlined by LLVM; the two table helpers, which LLVM
+# leaves as calls (a call spills every live float register and returns its
+# tuple through memory), are inlined in numba's IR (_inl), which costs
+# compilation time, so only there
 _jit = numba.njit(**_OPTIONS) if numba is not None else (lambda f: f)
 _inl = numba.njit(inline="always", **_OPTIONS) if numba is not None else (lambda f: f)
 
