@@ -338,7 +338,13 @@ def fit_pulse_sets(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, ocv_p
             moved = abs(w.soc_extreme - w.soc_start) > 2e-3
             x = (soc_w - w.soc_start) / (w.soc_extreme - w.soc_start) if moved else np.zeros(q.size)
         else:
-            moved = abs(w.soc_end - w.soc_start) > 2e-3 and abs(q[-1]) > 1e-12
+            # the OCV between the rests is corrected only along a SOC move (a CC or CV step: its
+            # loaded curve is what the rests' PCHIP path misses).  A set of pulses alone (the
+            # Panasonic HPPC: the moves are in logging gaps) keeps the rests' path: a correction
+            # there is free along the pulses themselves and takes up the over-potential the
+            # pairs should explain (10-66 mV at 25 degC), which no table model reproduces
+            cc_move = any(kinds[j].startswith(("cc_", "cv_")) for j in range(w.first_step, w.last_step + 1))
+            moved = cc_move and abs(w.soc_end - w.soc_start) > 2e-3 and abs(q[-1]) > 1e-12
             x = q / q[-1] if moved else np.zeros(q.size)
             soc_w = w.soc_start + q / capacity_Ah if capacity_Ah and not moved else \
                 w.soc_start + x * (w.soc_end - w.soc_start)
