@@ -88,6 +88,17 @@ def _class_of(c: np.ndarray, classes: np.ndarray) -> np.ndarray:
     return np.argmin(np.abs(np.log(np.maximum(c, 1e-12))[:, None] - np.log(classes)[None, :]), axis=1)
 
 
+def elements(n_rc: int) -> list[str]:
+    """The elements a current factor can act on: ``r0``, ``r1`` .. ``rn``, ``tau1`` .. ``taun``."""
+    return ["r0"] + [f"r{k}" for k in range(1, n_rc + 1)] + [f"tau{k}" for k in range(1, n_rc + 1)]
+
+
+def _set_objects(test: TestAnalysis, sets: pd.DataFrame) -> list:
+    """The :class:`PulseSetFit` of each row of *sets* (None where there is none)."""
+    objs = getattr(test, "set_fit_objects", None) or {}
+    return [objs.get(int(k)) if "set" in sets.columns else None for k in sets.get("set", range(len(sets)))]
+
+
 def _set_points(test: TestAnalysis, n_rc: int) -> dict[str, pd.DataFrame]:
     """Per element, (step, c_rate, value) from the pulse-set fits."""
     sets = test.set_fits
@@ -96,14 +107,18 @@ def _set_points(test: TestAnalysis, n_rc: int) -> dict[str, pd.DataFrame]:
         return out
     sets = sets[sets["kind"].astype(str) != "open_start"] if "kind" in sets.columns else sets
     ab = [{x for x in str(a or "").split(",") if x} for a in sets.get("at_bound", pd.Series([""] * len(sets)))]
-    for e in ["r0"] + [f"r{k}" for k in range(1, n_rc + 1)]:
-        col = f"{e}_ohm"
+    fixed = [set(getattr(f, "fixed", []) or []) for f in _set_objects(test, sets)]
+    for e in elements(n_rc):
+        col = f"{e}_s" if e.startswith("tau") else f"{e}_ohm"
         if col not in sets.columns:
             continue
         # a resistance the set's data fix, also where its time constant was held at the
-        # neighbours' (the table keeps the reference's time constants at every current)
+        # neighbours'; a time constant only where the set identified it (not held, not at a bound)
         ok = np.isfinite(sets[col].to_numpy(float)) & (sets[col].to_numpy(float) > 0)
-        if e != "r0":
+        if e.startswith("tau"):
+            idf = sets.get(f"{e}_identified", pd.Series(False, index=sets.index)).fillna(False).to_numpy(bool)
+            ok &= idf & np.array([not ({e, f"r{e[3:]}"} & a) and e not in fx for a, fx in zip(ab, fixed)])
+        elif e != "r0":
             ok &= np.array([not ({e, f"tau{e[1:]}"} & a) for a in ab])
         g = sets[ok]
         out[e] = pd.DataFrame({"step": g["first_step"].astype(int), "c": g["c_rate"].to_numpy(float),
@@ -263,7 +278,7 @@ def combined_factors(tests: list[TestAnalysis], grid: np.ndarray, n_rc: int) -> 
     if axis.size < 2:
         return None
     out = {}
-    for e in ["r0"] + [f"r{k}" for k in range(1, n_rc + 1)]:
+    for e in elements(n_rc):
         rows = []
         any_e = False
         for t in tests:
