@@ -99,6 +99,30 @@ def _set_objects(test: TestAnalysis, sets: pd.DataFrame) -> list:
     return [objs.get(int(k)) if "set" in sets.columns else None for k in sets.get("set", range(len(sets)))]
 
 
+#: A pulse shorter than this fraction of the record's median pulse was cut short (the cycler
+#: reached a voltage limit: the Panasonic's 4C pulses at -20 degC last 0.4 s of 10 s).
+MIN_PULSE_FRACTION = 0.5
+
+
+def _full_length_pulses(steps: pd.DataFrame | None, sets: pd.DataFrame) -> np.ndarray:
+    """Per set, whether its pulses ran their full length: a pulse cut short at a voltage limit
+    lasts a few samples, from which its set fit makes resistances of no use for a factor."""
+    if steps is None or "first_step" not in sets.columns or "last_step" not in sets.columns:
+        return np.ones(len(sets), bool)
+    kinds = steps["kind"].astype(str).to_numpy()
+    dur = steps["duration_s"].to_numpy(float)
+    num = steps["step"].astype(int).to_numpy()
+    pulse = np.char.startswith(kinds.astype(str), "pulse")
+    if not pulse.any():
+        return np.ones(len(sets), bool)
+    typical = float(np.median(dur[pulse]))
+    out = np.ones(len(sets), bool)
+    for j, (a, b) in enumerate(zip(sets["first_step"].astype(int), sets["last_step"].astype(int))):
+        m = pulse & (num >= a) & (num <= b)
+        out[j] = not m.any() or float(np.min(dur[m])) >= MIN_PULSE_FRACTION * typical
+    return out
+
+
 def _set_points(test: TestAnalysis, n_rc: int) -> dict[str, pd.DataFrame]:
     """Per element, (step, c_rate, value) from the pulse-set fits."""
     sets = test.set_fits
@@ -108,8 +132,16 @@ def _set_points(test: TestAnalysis, n_rc: int) -> dict[str, pd.DataFrame]:
     sets = sets[sets["kind"].astype(str) != "open_start"] if "kind" in sets.columns else sets
     ab = [{x for x in str(a or "").split(",") if x} for a in sets.get("at_bound", pd.Series([""] * len(sets)))]
     fixed = [set(getattr(f, "fixed", []) or []) for f in _set_objects(test, sets)]
+    full_length = _full_length_pulses(test.steps, sets)
+    # the resistances refitted with the level's reference time constants, where the sets have
+    # them (:func:`.pulse_sets._at_reference_tau`): one decomposition, so no time-constant factors
+    at_ref = "r0_ref_tau_ohm" in sets.columns and np.isfinite(sets["r0_ref_tau_ohm"].to_numpy(float)).any()
     for e in elements(n_rc):
         col = f"{e}_s" if e.startswith("tau") else f"{e}_ohm"
+        if at_ref:
+            if e.startswith("tau"):
+                continue
+            col = f"{e}_ref_tau_ohm"
         if col not in sets.columns:
             continue
         # a resistance the set's data fix, also where its time constant was held at the
@@ -118,8 +150,9 @@ def _set_points(test: TestAnalysis, n_rc: int) -> dict[str, pd.DataFrame]:
         if e.startswith("tau"):
             idf = sets.get(f"{e}_identified", pd.Series(False, index=sets.index)).fillna(False).to_numpy(bool)
             ok &= idf & np.array([not ({e, f"r{e[3:]}"} & a) and e not in fx for a, fx in zip(ab, fixed)])
-        elif e != "r0":
+        elif e != "r0" and not at_ref:
             ok &= np.array([not ({e, f"tau{e[1:]}"} & a) for a in ab])
+        ok &= full_length
         g = sets[ok]
         out[e] = pd.DataFrame({"step": g["first_step"].astype(int), "c": g["c_rate"].to_numpy(float),
                                "value": g[col].to_numpy(float), "soc": g["soc"].to_numpy(float),

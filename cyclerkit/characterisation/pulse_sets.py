@@ -428,6 +428,7 @@ def fit_pulse_sets(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, ocv_p
             return float(np.median(ev[near])) if near.any() else float(np.interp(sv, es, ev))
     by_n[n_rc] = _fill_from_neighbours(by_n[n_rc], socs, wkinds, n_rc, refit, r0_ref)
     relax = _relaxation_check(prepared, steps, rc_fits, n_rc, r0_ref)
+    at_ref = _at_reference_tau(prepared, steps, by_n[n_rc], n_rc, refit)
     rows, fits = [], {}
     for k, w, arrays, kw in prepared:
         res = {n: f[k] for n, f in by_n.items() if k in f}
@@ -455,6 +456,11 @@ def fit_pulse_sets(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, ocv_p
             row[f"c{kk}_F"] = f.c_F[kk - 1]
             row[f"r{kk}_identified"] = f.identified.get(f"r{kk}", False)
             row[f"tau{kk}_identified"] = f.identified.get(f"tau{kk}", False)
+        g = at_ref.get(k)
+        row["r0_ref_tau_ohm"] = g.r0_ohm if g is not None else np.nan
+        for kk in range(1, n_rc + 1):
+            row[f"r{kk}_ref_tau_ohm"] = g.r_ohm[kk - 1] if g is not None else np.nan
+        row["rmse_ref_tau_mV"] = g.rmse_mV if g is not None else np.nan
         row["ocv_correction_max_mV"] = float(np.max(np.abs(f.ocv_knots_V))) * 1e3
         row["rmse_mV"] = f.rmse_mV
         row["rmse_pulses_mV"] = f.rmse_pulses_mV
@@ -468,6 +474,42 @@ def fit_pulse_sets(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, ocv_p
         row["message"] = f.message
         rows.append(row)
     return pd.DataFrame(rows), fits
+
+
+def _at_reference_tau(prepared: list, steps: pd.DataFrame, fits: dict[int, PulseSetFit], n_rc: int, refit
+                      ) -> dict[int, PulseSetFit]:
+    """Each set refitted with its level's reference time constants held (R0 and the pairs'
+    resistances free): the reference is the closed set of the lowest pulse current at the
+    same level (the sets between two SOC moves or logging gaps, :func:`.current.level_of_step`).
+
+    Several C-rates at one level (the Panasonic HPPC) give sets whose free fits each split
+    the over-potential into pairs their own way; the ratio of one set's R1 to the
+    reference's is then as much the decomposition as the current.  With the reference's
+    time constants the resistances are on one decomposition, the table's, and their ratios
+    are the current factors the table model needs (:mod:`.current`)."""
+    from .current import level_of_step
+    lev = level_of_step(steps)
+    by_level: dict[int, list] = {}
+    for k, w, arrays, kw in prepared:
+        if k in fits:
+            by_level.setdefault(int(lev[w.first_step]), []).append((k, w))
+    out: dict[int, PulseSetFit] = {}
+    for members in by_level.values():
+        if len(members) < 2:
+            continue
+        cur = {k: max((abs(sg["current_A"]) for sg in w.segments if sg["kind"].startswith("pulse")), default=np.nan)
+               for k, w in members}
+        closed = [k for k, w in members if w.kind == "closed" and np.isfinite(cur[k])
+                  and np.all(np.isfinite(fits[k].tau_s))]
+        if not closed:
+            continue
+        ref = min(closed, key=lambda k: cur[k])
+        tau = [float(x) for x in fits[ref].tau_s]
+        for k, _ in members:
+            g = fits[k] if k == ref else refit(k, tau, [None] * n_rc)
+            if g is not None:
+                out[k] = g
+    return out
 
 
 #: Relative error of a pulse set's modelled over-potential along its CC move: R0..Rn are held
