@@ -149,3 +149,53 @@ def test_lgm50_r0_arrhenius():
     assert np.all(np.diff(r0) < 0)
     fit = fit_arrhenius(temps, [0.5], np.array(r0)[:, None])
     assert fit.ea_J_per_mol == pytest.approx(7.3e3, abs=3e3)
+
+
+#: the HPPC file of each temperature (the names start with date and time, then a space)
+PANA_HPPC = (" n20degC_5", " n10degC_5", " 0degC_5", " 10degC_5", " 25degC_5")
+#: Validation RMSE over the pulse sets (mV) per temperature (-20, -10, 0, 10, 25 degC) with the
+#: current dependence written at every temperature: measured 15.3 / 12.3 / 12.0 / 9.5 / 8.3,
+#: plus ~8 %.  Issue 12's target is <= 10 mV: met at 10 and 25 degC, not yet below 10 degC (the
+#: 2-RC set fits alone are 8-13 mV at -20 degC, where a sub-second pair dominates the pulses)
+PANA_PULSE_RMSE_MV = (16.5, 13.3, 13.0, 10.3, 9.0)
+
+
+@pytest.mark.slow
+def test_panasonic_pulse_set_validation_five_temperatures(tmp_path):
+    """Every pulse set of the five HPPC tests, simulated by the model parameters.json gives."""
+    import glob
+    import json
+
+    from cyclerkit.cell.ecm import CellModel
+    from cyclerkit.characterisation.validation import pulse_sets, simulate_rows
+    base = shared_file(PANA)
+    every = sorted(glob.glob(str(base / "**" / "*HPPC*.mat"), recursive=True))
+    files = []
+    for key in PANA_HPPC:
+        hits = [h for h in every if key in h.rsplit("/", 1)[-1]]
+        if not hits:
+            pytest.skip(f"no Panasonic HPPC file with {key!r} in its name")
+        files.append(hits[0])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = characterise(files, capacity_Ah=2.9)
+    # the current dependence is kept at every temperature (it describes the pulse sets better)
+    assert not any("current dependence measured" in f and "not written" in f for f in r.flags), r.flags
+    v = r.validation.sort_values("temperature_C")
+    assert np.allclose(v["temperature_C"], [-20, -10, 0, 10, 25], atol=1.5)
+    for (_, row), limit in zip(v.iterrows(), PANA_PULSE_RMSE_MV):
+        assert row["n_pulse_samples"] > 25000, row
+        assert row["rmse_pulses_mV"] < limit, row
+    # the figure is the user's model: parameters.json written, loaded back and simulated
+    path = tmp_path / "parameters.json"
+    path.write_text(json.dumps(r.to_parameters_dict()))
+    loaded = CellModel.from_parameters(path)
+    assert set(loaded.current_dependence) == set(r.model.current_dependence)
+    t = r.tests[-1]
+    df = t.df
+    time_s = df["test_time_second"].to_numpy(float)
+    cur = df["current_ampere"].to_numpy(float)
+    for a, b in pulse_sets(t.steps)[::7]:
+        kw = dict(soc0=float(t.soc[a]), temperature0_C=t.temperature_C, ambient_C=t.temperature_C, thermal=False)
+        np.testing.assert_allclose(simulate_rows(loaded, time_s, cur, a, b, t.steps, **kw),
+                                   simulate_rows(r.model, time_s, cur, a, b, t.steps, **kw), atol=1e-9)

@@ -328,11 +328,15 @@ def combined_factors(tests: list[TestAnalysis], grid: np.ndarray, n_rc: int) -> 
     return out or None
 
 
+#: Levels in the running median of the per-level current factors along SOC.
+SMOOTH_LEVELS = 5
+
+
 def _factor_on_grid(cd: CurrentDependence, e: str, axis: np.ndarray, grid: np.ndarray) -> np.ndarray | None:
     """(n_soc, n_axis) factor of element *e*: per class, the levels' ratios along SOC (a running
-    median over three levels, linear between them, held beyond) where the class was measured
-    at three or more levels, else the class's median; between the test's classes linear in log
-    C-rate, held beyond; 1 at the first axis point."""
+    median over :data:`SMOOTH_LEVELS` levels, linear between them, held beyond) where the class
+    was measured at three or more levels, else the class's median; between the test's classes
+    linear in log C-rate, held beyond; 1 at the first axis point."""
     ok = np.isfinite(cd.factor[e])
     if ok.sum() < 2:
         return None
@@ -344,7 +348,10 @@ def _factor_on_grid(cd: CurrentDependence, e: str, axis: np.ndarray, grid: np.nd
             continue
         o = np.argsort(sv)
         sv, rv = sv[o], rv[o]
-        sm = np.array([np.median(rv[max(0, i - 1):i + 2]) for i in range(rv.size)])
+        # a running median over five levels: one level's ratio is one set's fit, and at the steep
+        # ends of the SOC range a single set can read 2-3x (Panasonic 25 degC, 6C at SOC 0.2-0.25)
+        h = SMOOTH_LEVELS // 2
+        sm = np.array([np.median(rv[max(0, i - h):i + h + 1]) for i in range(rv.size)])
         cols.append(np.interp(grid, sv, sm))
     cols = np.column_stack(cols)                          # (n_soc, n_measured classes)
     lc = np.log(cd.c_rate[ok])
