@@ -13,8 +13,9 @@ Physically sensible results, and the figures measured with this code
 * Panasonic 18650PF 2.9 Ah (.mat, 5-pulse HPPC, -20..25 degC): Ea(R0) ~18 kJ/mol
   (anchor 20.5 over -20..25), R0 ~22 mOhm at 50 % SOC / 25 degC (anchor 20.7 at 1C;
   the table averages the 0.5..6C pulses, 4C/6C read higher), thermal CT ~50 J/K,
-  RT ~8 K/W; validation RMSE ~15 mV at 25 degC: a linear ECM cannot follow the
-  current dependence of R between 0.5C and 6C pulses.
+  RT ~8 K/W; validation RMSE over the pulse sets with the current
+  dependence (factors on R0..R2 per C-rate and SOC): 15.3 / 12.3 / 12.0 / 9.5 / 8.3 mV
+  at -20 / -10 / 0 / 10 / 25 degC.
 * LG M50 5 Ah (.mat, one 10 s pulse + 10 s rest per record, 0..45 degC): no OCV
   and no SOC scale in these records, so only R0 per temperature: Ea ~7 kJ/mol from
   the median R0 (anchor 7.3).

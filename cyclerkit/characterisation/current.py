@@ -16,6 +16,15 @@ factor ``f(|I| / C)`` that :class:`cyclerkit.cell.model.CellModel` applies
 (``current_dependence`` in ``parameters.json``, linear in C-rate, 1 at the
 lowest class, clamped beyond the measured classes).  :func:`reference_only`
 keeps the lowest class's points for the tables.
+
+From the pulse-set fits the resistances are those of each set refitted with its
+level's reference time constants (:func:`.pulse_sets._at_reference_tau`): the
+free fits of a 1C and a 6C pulse split the over-potential into pairs each its
+own way, so their R1 ratio is as much the decomposition as the current.  Time-
+constant factors (``tau1`` .. ``taun``) are measured only from free fits (sets
+without those refits): the model applies a time-constant factor while the
+current flows and the reference value in the rest, where the set fits share one
+time constant.  Pulses cut short at a voltage limit give no factor.
 """
 from __future__ import annotations
 
