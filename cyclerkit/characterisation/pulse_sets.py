@@ -302,6 +302,11 @@ def _relaxation_check(prepared: list, steps: pd.DataFrame, rc_fits: pd.DataFrame
     return out
 
 
+#: A loaded step at least this long (s) is a SOC move, whatever its kind (a CC move cut short at
+#: the voltage limit is classified a pulse: the reference cell's last HPPC move at 0 degC, 243 s)
+MIN_MOVE_S = 120.0
+
+
 def fit_pulse_sets(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, ocv_points: pd.DataFrame, *,
                    n_rc: int = 2, compare_n: tuple[int, ...] = (1, 2, 3), capacity_Ah: float | None = None,
                    warm_tau_s: list[np.ndarray] | None = None, long_rest_s: float = 600.0,
@@ -321,6 +326,7 @@ def fit_pulse_sets(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, ocv_p
     i = np.nan_to_num(df["current_ampere"].to_numpy(float))
     wins = pulse_set_windows(steps, soc, t, long_rest_s=long_rest_s)
     kinds = steps["kind"].astype(str).to_numpy()
+    dur = steps["duration_s"].to_numpy(float)
     a_st = steps["start_row"].to_numpy(int)
     b_st = steps["stop_row"].to_numpy(int)
     prepared = []
@@ -338,12 +344,14 @@ def fit_pulse_sets(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, ocv_p
             moved = abs(w.soc_extreme - w.soc_start) > 2e-3
             x = (soc_w - w.soc_start) / (w.soc_extreme - w.soc_start) if moved else np.zeros(q.size)
         else:
-            # the OCV between the rests is corrected only along a SOC move (a CC or CV step: its
-            # loaded curve is what the rests' PCHIP path misses).  A set of pulses alone (the
-            # Panasonic HPPC: the moves are in logging gaps) keeps the rests' path: a correction
-            # there is free along the pulses themselves and takes up the over-potential the
-            # pairs should explain (10-66 mV at 25 degC), which no table model reproduces
-            cc_move = any(kinds[j].startswith(("cc_", "cv_")) for j in range(w.first_step, w.last_step + 1))
+            # the OCV between the rests is corrected only along a SOC move (a CC or CV step, or a
+            # load of MIN_MOVE_S or more: its loaded curve is what the rests' PCHIP path misses).
+            # A set of pulses alone (the Panasonic HPPC: the moves are in logging gaps) keeps the
+            # rests' path: a correction there is free along the pulses themselves and takes up
+            # the over-potential the pairs should explain (10-66 mV at 25 degC), which no table
+            # model reproduces
+            cc_move = any(kinds[j].startswith(("cc_", "cv_")) or (kinds[j] != "rest" and dur[j] >= MIN_MOVE_S)
+                          for j in range(w.first_step, w.last_step + 1))
             moved = cc_move and abs(w.soc_end - w.soc_start) > 2e-3 and abs(q[-1]) > 1e-12
             x = q / q[-1] if moved else np.zeros(q.size)
             soc_w = w.soc_start + q / capacity_Ah if capacity_Ah and not moved else \
