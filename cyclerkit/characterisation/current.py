@@ -16,6 +16,15 @@ factor ``f(|I| / C)`` that :class:`cyclerkit.cell.model.CellModel` applies
 (``current_dependence`` in ``parameters.json``, linear in C-rate, 1 at the
 lowest class, clamped beyond the measured classes).  :func:`reference_only`
 keeps the lowest class's points for the tables.
+
+From the pulse-set fits the resistances are those of each set refitted with its
+level's reference time constants (:func:`.pulse_sets._at_reference_tau`): the
+free fits of a 1C and a 6C pulse split the over-potential into pairs each its
+own way, so their R1 ratio is as much the decomposition as the current.  Time-
+constant factors (``tau1`` .. ``taun``) are measured only from free fits (sets
+without those refits): the model applies a time-constant factor while the
+current flows and the reference value in the rest, where the set fits share one
+time constant.  Pulses cut short at a voltage limit give no factor.
 """
 from __future__ import annotations
 
@@ -88,6 +97,41 @@ def _class_of(c: np.ndarray, classes: np.ndarray) -> np.ndarray:
     return np.argmin(np.abs(np.log(np.maximum(c, 1e-12))[:, None] - np.log(classes)[None, :]), axis=1)
 
 
+def elements(n_rc: int) -> list[str]:
+    """The elements a current factor can act on: ``r0``, ``r1`` .. ``rn``, ``tau1`` .. ``taun``."""
+    return ["r0"] + [f"r{k}" for k in range(1, n_rc + 1)] + [f"tau{k}" for k in range(1, n_rc + 1)]
+
+
+def _set_objects(test: TestAnalysis, sets: pd.DataFrame) -> list:
+    """The :class:`PulseSetFit` of each row of *sets* (None where there is none)."""
+    objs = getattr(test, "set_fit_objects", None) or {}
+    return [objs.get(int(k)) if "set" in sets.columns else None for k in sets.get("set", range(len(sets)))]
+
+
+#: A pulse shorter than this fraction of the record's median pulse was cut short (the cycler
+#: reached a voltage limit: the Panasonic's 4C pulses at -20 degC last 0.4 s of 10 s).
+MIN_PULSE_FRACTION = 0.5
+
+
+def _full_length_pulses(steps: pd.DataFrame | None, sets: pd.DataFrame) -> np.ndarray:
+    """Per set, whether its pulses ran their full length: a pulse cut short at a voltage limit
+    lasts a few samples, from which its set fit makes resistances of no use for a factor."""
+    if steps is None or "first_step" not in sets.columns or "last_step" not in sets.columns:
+        return np.ones(len(sets), bool)
+    kinds = steps["kind"].astype(str).to_numpy()
+    dur = steps["duration_s"].to_numpy(float)
+    num = steps["step"].astype(int).to_numpy()
+    pulse = np.char.startswith(kinds.astype(str), "pulse")
+    if not pulse.any():
+        return np.ones(len(sets), bool)
+    typical = float(np.median(dur[pulse]))
+    out = np.ones(len(sets), bool)
+    for j, (a, b) in enumerate(zip(sets["first_step"].astype(int), sets["last_step"].astype(int))):
+        m = pulse & (num >= a) & (num <= b)
+        out[j] = not m.any() or float(np.min(dur[m])) >= MIN_PULSE_FRACTION * typical
+    return out
+
+
 def _set_points(test: TestAnalysis, n_rc: int) -> dict[str, pd.DataFrame]:
     """Per element, (step, c_rate, value) from the pulse-set fits."""
     sets = test.set_fits
@@ -96,15 +140,28 @@ def _set_points(test: TestAnalysis, n_rc: int) -> dict[str, pd.DataFrame]:
         return out
     sets = sets[sets["kind"].astype(str) != "open_start"] if "kind" in sets.columns else sets
     ab = [{x for x in str(a or "").split(",") if x} for a in sets.get("at_bound", pd.Series([""] * len(sets)))]
-    for e in ["r0"] + [f"r{k}" for k in range(1, n_rc + 1)]:
-        col = f"{e}_ohm"
+    fixed = [set(getattr(f, "fixed", []) or []) for f in _set_objects(test, sets)]
+    full_length = _full_length_pulses(test.steps, sets)
+    # the resistances refitted with the level's reference time constants, where the sets have
+    # them (:func:`.pulse_sets._at_reference_tau`): one decomposition, so no time-constant factors
+    at_ref = "r0_ref_tau_ohm" in sets.columns and np.isfinite(sets["r0_ref_tau_ohm"].to_numpy(float)).any()
+    for e in elements(n_rc):
+        col = f"{e}_s" if e.startswith("tau") else f"{e}_ohm"
+        if at_ref:
+            if e.startswith("tau"):
+                continue
+            col = f"{e}_ref_tau_ohm"
         if col not in sets.columns:
             continue
         # a resistance the set's data fix, also where its time constant was held at the
-        # neighbours' (the table keeps the reference's time constants at every current)
+        # neighbours'; a time constant only where the set identified it (not held, not at a bound)
         ok = np.isfinite(sets[col].to_numpy(float)) & (sets[col].to_numpy(float) > 0)
-        if e != "r0":
+        if e.startswith("tau"):
+            idf = sets.get(f"{e}_identified", pd.Series(False, index=sets.index)).fillna(False).to_numpy(bool)
+            ok &= idf & np.array([not ({e, f"r{e[3:]}"} & a) and e not in fx for a, fx in zip(ab, fixed)])
+        elif e != "r0" and not at_ref:
             ok &= np.array([not ({e, f"tau{e[1:]}"} & a) for a in ab])
+        ok &= full_length
         g = sets[ok]
         out[e] = pd.DataFrame({"step": g["first_step"].astype(int), "c": g["c_rate"].to_numpy(float),
                                "value": g[col].to_numpy(float), "soc": g["soc"].to_numpy(float),
@@ -263,7 +320,7 @@ def combined_factors(tests: list[TestAnalysis], grid: np.ndarray, n_rc: int) -> 
     if axis.size < 2:
         return None
     out = {}
-    for e in ["r0"] + [f"r{k}" for k in range(1, n_rc + 1)]:
+    for e in elements(n_rc):
         rows = []
         any_e = False
         for t in tests:
@@ -280,11 +337,15 @@ def combined_factors(tests: list[TestAnalysis], grid: np.ndarray, n_rc: int) -> 
     return out or None
 
 
+#: Levels in the running median of the per-level current factors along SOC.
+SMOOTH_LEVELS = 5
+
+
 def _factor_on_grid(cd: CurrentDependence, e: str, axis: np.ndarray, grid: np.ndarray) -> np.ndarray | None:
     """(n_soc, n_axis) factor of element *e*: per class, the levels' ratios along SOC (a running
-    median over three levels, linear between them, held beyond) where the class was measured
-    at three or more levels, else the class's median; between the test's classes linear in log
-    C-rate, held beyond; 1 at the first axis point."""
+    median over :data:`SMOOTH_LEVELS` levels, linear between them, held beyond) where the class
+    was measured at three or more levels, else the class's median; between the test's classes
+    linear in log C-rate, held beyond; 1 at the first axis point."""
     ok = np.isfinite(cd.factor[e])
     if ok.sum() < 2:
         return None
@@ -296,7 +357,10 @@ def _factor_on_grid(cd: CurrentDependence, e: str, axis: np.ndarray, grid: np.nd
             continue
         o = np.argsort(sv)
         sv, rv = sv[o], rv[o]
-        sm = np.array([np.median(rv[max(0, i - 1):i + 2]) for i in range(rv.size)])
+        # a running median over five levels: one level's ratio is one set's fit, and at the steep
+        # ends of the SOC range a single set can read 2-3x (Panasonic 25 degC, 6C at SOC 0.2-0.25)
+        h = SMOOTH_LEVELS // 2
+        sm = np.array([np.median(rv[max(0, i - h):i + h + 1]) for i in range(rv.size)])
         cols.append(np.interp(grid, sv, sm))
     cols = np.column_stack(cols)                          # (n_soc, n_measured classes)
     lc = np.log(cd.c_rate[ok])
