@@ -7,22 +7,28 @@ import base64
 from pathlib import Path
 
 from .document import Figure, KeyValues, Notes, Paragraph, Report, Table
-from .style import plt, rc, to_png
+from .style import plt, rc, render_png
 
 TEMPLATES = Path(__file__).resolve().parent / "templates"
 
 
 def figure_png(f: Figure, dpi: int = 150) -> bytes:
-    """Draw *f* at its size and return it as PNG bytes, 150 dpi (sharp on screen and in print).
+    """Draw *f* at its size and return it as PNG bytes, 150 dpi (sharp on screen and in print)."""
+    return draw_figure(f, dpi)[0]
 
-    Drawn once and used by the HTML and the PDF: a vector PDF of every figure cost three times
-    the drawing time."""
+
+def draw_figure(f: Figure, dpi: int = 150):
+    """Draw *f* at its size, *dpi* dots per inch: ``(png_bytes, rgb)``, *rgb* the same pixels as an
+    ``(height, width, 3)`` uint8 array.
+
+    Drawn once and used by the HTML (the PNG) and the PDF (the pixels): a vector PDF of every
+    figure cost three times the drawing time."""
     import matplotlib
     with matplotlib.rc_context(rc()):
         fig = plt().figure(figsize=f.size_in)
         try:
             f.draw(fig)
-            return to_png(fig, dpi=dpi)
+            return render_png(fig, dpi=dpi)
         finally:
             plt().close(fig)
 

@@ -8,8 +8,13 @@ that does not fit starts a new page.  Page numbers and the title are in the foot
 """
 from __future__ import annotations
 
+import re
 import textwrap
 from pathlib import Path
+
+import numpy as np
+from matplotlib.artist import Artist
+
 from .document import Figure, KeyValues, Notes, Paragraph, Report, Table
 from .style import plt, rc
 
@@ -19,6 +24,52 @@ WIDTH = PAGE_W - 2 * MARGIN_X
 PT = 1 / 72.0                    # inch per point
 CHAR_W = 0.52                    # mean glyph width of DejaVu Sans, em
 MONO_W = 0.602                   # glyph width of DejaVu Sans Mono, em
+#: a run of text within a table row: words joined by single spaces (cells are two spaces apart)
+_RUN = re.compile(r"\S+(?: \S+)*")
+
+
+class _MonoRow(Artist):
+    """One row of a table in the monospaced font, drawn as its runs of text at their character
+    columns (*runs*: (column, text)).
+
+    The PDF backend lays out and embeds text glyph by glyph, blanks included; the padding of
+    the columns was half the glyphs of a report's tables.  The runs are placed where the whole
+    padded line would put them (a monospaced font: column x glyph width), and they are drawn
+    with the renderer directly: a Text per row also measured every line before drawing it."""
+
+    def __init__(self, x_in: float, y_in: float, runs: list[tuple[int, str]], fontsize: float, colour: str):
+        super().__init__()
+        from matplotlib.font_manager import FontProperties
+        self._x, self._y, self._runs, self._colour = x_in, y_in, runs, colour
+        self._prop = FontProperties(family="monospace", size=fontsize)
+        self._advance_in = fontsize * PT * MONO_W
+
+    def draw(self, renderer) -> None:
+        dpi = self.figure.dpi
+        gc = renderer.new_gc()
+        gc.set_foreground(self._colour)
+        for column, text in self._runs:
+            renderer.draw_text(gc, (self._x + column * self._advance_in) * dpi, self._y * dpi, text, self._prop, 0.0)
+        gc.restore()
+
+
+class _Picture(Artist):
+    """A figure's pixels (``(height, width, 3)`` uint8, first row at the top) placed in a box of
+    the page (inches): one image object, no axes around it."""
+
+    def __init__(self, rgb: np.ndarray, box_in: tuple[float, float, float, float]):
+        super().__init__()
+        self._pixels = np.ascontiguousarray(rgb[::-1])   # the backends take the bottom row first
+        self._box = box_in
+
+    def draw(self, renderer) -> None:
+        from matplotlib.transforms import Affine2D
+        dpi = self.figure.dpi
+        x0, y0, w, h = (v * dpi for v in self._box)
+        gc = renderer.new_gc()
+        if renderer.option_scale_image():     # the PDF backend: the image is mapped onto the box
+            renderer.draw_image(gc, x0, y0, self._pixels, Affine2D().scale(w, h))
+        gc.restore()
 
 
 class _Pages:
@@ -80,11 +131,11 @@ class _Pages:
             s = s if len(s) <= width[j] else s[:width[j] - 1] + "…"
             return s.ljust(width[j]) if j == 0 or not _numeric(s) else s.rjust(width[j])
 
-        def row(cells, bold=False, colour="k"):
+        def row(cells, colour="k"):
             self.need(lh)
             line = "  ".join(cell(cells[j] if j < len(cells) else "", j) for j in range(cols))
-            self.fig.text(MARGIN_X / PAGE_W, (self.y - fs * PT) / PAGE_H, line, fontsize=fs, color=colour,
-                          family="monospace")
+            runs = [(m.start(), m.group()) for m in _RUN.finditer(line)]
+            self.fig.add_artist(_MonoRow(MARGIN_X, self.y - fs * PT, runs, fs, colour))
             self.y -= lh
 
         row(t.columns, colour="#0b3d6b")
@@ -99,24 +150,25 @@ class _Pages:
         else:
             self.y -= 0.1
 
-    def figure(self, f: Figure, image: bytes | str) -> None:
+    def figure(self, f: Figure, image: bytes | str, rgb: np.ndarray | None = None) -> None:
         w, h = f.size_in
-        rgb = None
-        if isinstance(image, bytes):
+        if isinstance(image, bytes) and rgb is None:
             import io
 
-            import matplotlib.image as mpimg
-            rgb = mpimg.imread(io.BytesIO(image), format="png")[..., :3]  # no alpha: one image stream, not two
-            h = w * rgb.shape[0] / rgb.shape[1]   # the drawn (tight) aspect
+            from PIL import Image
+            with Image.open(io.BytesIO(image)) as im:
+                rgb = np.asarray(im.convert("RGB"))    # no alpha: one image stream, not two
+        if not isinstance(image, bytes):
+            rgb = None
+        if rgb is not None:
+            h = w * rgb.shape[0] / rgb.shape[1]   # the drawn aspect
         scale = min(1.0, WIDTH / w, (PAGE_H - MARGIN_TOP - MARGIN_BOTTOM - 0.6) / h)
         w, h = w * scale, h * scale
         self.need(h + 0.45)
         self.text(f.title, 9, weight="bold", gap=0.1)
         if rgb is not None:
             x0 = MARGIN_X + (WIDTH - w) / 2
-            ax = self.fig.add_axes((x0 / PAGE_W, (self.y - h) / PAGE_H, w / PAGE_W, h / PAGE_H))
-            ax.imshow(rgb, interpolation="none", aspect="auto")
-            ax.axis("off")
+            self.fig.add_artist(_Picture(rgb, (x0, self.y - h, w, h)))
             self.y -= h + 0.05
         else:
             self.text(f"This figure could not be drawn: {image}", 8, color="#B00000", gap=0.5)
@@ -128,9 +180,11 @@ def _numeric(s: str) -> bool:
     return bool(s) and (s[0].isdigit() or s[0] in "-−+.–") and not any(c.isalpha() for c in s.replace("e", ""))
 
 
-def write_pdf(report: Report, path: Path, images: dict[str, bytes | str]) -> Path:
+def write_pdf(report: Report, path: Path, images: dict[str, bytes | str],
+              pixels: dict[str, np.ndarray] | None = None) -> Path:
     """Write *report* as an A4 PDF to *path* (a temporary name of the caller's atomic write);
-    *images* maps each figure's key to its PNG (or to why it could not be drawn)."""
+    *images* maps each figure's key to its PNG (or to why it could not be drawn), *pixels*
+    (optional) to the same image as a uint8 RGB array (else the PNG is decoded)."""
     import matplotlib
     from matplotlib.backends.backend_pdf import PdfPages
     with matplotlib.rc_context(rc()), PdfPages(path, metadata={"Title": report.title, "Creator": "cyclerkit",
@@ -159,7 +213,7 @@ def write_pdf(report: Report, path: Path, images: dict[str, bytes | str]) -> Pat
                 elif isinstance(b, Table):
                     pg.table(b)
                 elif isinstance(b, Figure):
-                    pg.figure(b, images.get(b.key, "not drawn"))
+                    pg.figure(b, images.get(b.key, "not drawn"), (pixels or {}).get(b.key))
                 elif isinstance(b, Notes):
                     for head, meaning, todo in b.items:
                         pg.text("• " + head, 8, weight="bold", gap=0.1)

@@ -101,7 +101,7 @@ def render_report(folder: str | Path, out_dir: str | Path | None = None, *,
         ``progress(label, done, total)`` after each figure and each file.
     """
     from .._io import atomic_path, write_text_atomic
-    from .html import figure_png, render_html
+    from .html import draw_figure, render_html
     from .pdf import write_pdf
     formats = parse_formats(formats)
     rep, _ = build_report(folder, name=name)
@@ -125,9 +125,10 @@ def render_report(folder: str | Path, out_dir: str | Path | None = None, *,
             logging.getLogger("cyclerkit").warning(f"warning: report: figure '{title}' not drawn: {why}")
 
     images: dict[str, bytes | str] = {}
+    pixels: dict = {}      # key -> the PNG's pixels (uint8 RGB) for the PDF
     for f in rep.figures():
         try:
-            images[f.key] = figure_png(f)
+            images[f.key], pixels[f.key] = draw_figure(f)
         except Exception as exc:  # noqa: BLE001 - one bad figure never stops the document
             images[f.key] = f"{type(exc).__name__}: {exc}"
             fail(f.title, images[f.key])
@@ -139,7 +140,7 @@ def render_report(folder: str | Path, out_dir: str | Path | None = None, *,
         step("report.html")
     if "pdf" in formats:
         with atomic_path(out / "report.pdf") as tmp:
-            write_pdf(rep, tmp, images)
+            write_pdf(rep, tmp, images, pixels)
         written.append(out / "report.pdf")
         step("report.pdf")
     if plots:

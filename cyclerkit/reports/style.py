@@ -169,7 +169,27 @@ def to_svg(fig) -> bytes:
 
 
 def to_png(fig, dpi: int = 130) -> bytes:
+    return render_png(fig, dpi)[0]
+
+
+#: zlib level of the figure PNGs: level 2 is about half the time of the default (6) and, with
+#: PNG's per-row filters on plots of flat colour, within 2 % of its size
+PNG_COMPRESS_LEVEL = 2
+
+
+def render_png(fig, dpi: int = 130) -> tuple[bytes, np.ndarray]:
+    """Draw *fig* with Agg at *dpi*: its PNG (RGB, no alpha: the figures are opaque white) and
+    the pixels it holds, an ``(height, width, 3)`` uint8 array (the PDF places these, so the
+    figure is neither drawn twice nor decoded again).
+
+    No ``bbox_inches="tight"``: it draws the figure twice; the margins are set by RC and the
+    draw functions."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from PIL import Image
+    fig.set_dpi(dpi)
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    rgb = np.ascontiguousarray(np.asarray(canvas.buffer_rgba())[..., :3])
     buf = io.BytesIO()
-    # no bbox_inches="tight": it draws the figure twice; the margins are set by RC and the draw functions
-    fig.savefig(buf, format="png", dpi=dpi, metadata={"Software": None})
-    return buf.getvalue()
+    Image.fromarray(rgb).save(buf, format="png", compress_level=PNG_COMPRESS_LEVEL, dpi=(dpi, dpi))
+    return buf.getvalue(), rgb
