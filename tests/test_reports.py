@@ -219,6 +219,45 @@ def test_pdf_has_pages_and_the_key_figures(written):
     assert f"{ea['ea_J_per_mol'] / 1e3:.1f} ± {ea['ea_stderr_J_per_mol'] / 1e3:.1f} kJ/mol" in text
     assert f"{params['validation'][0]['rmse_mV']:.2f}" in text
     assert "Parameter tables" in text and EVIL in text.replace("\n", "")
+    # a table row reads as one line, its cells in order (the PDF draws a row as runs of text)
+    lines = [ln.split() for ln in text.splitlines()]
+    assert ["capacity", f"{params['capacity_Ah']:.4g}", "Ah"] in lines
+    tab = pd.read_csv(sorted(out.glob("table_*.csv"))[-1])
+    assert any(ln[:3] == [f"{tab['soc'].iloc[1]:.3g}", f"{tab['ocv_V'].iloc[1]:.4f}",
+                          f"{tab['ocv_charge_V'].iloc[1]:.4f}"] for ln in lines)
+
+
+def test_figures_drawn_by_a_helper_give_the_same_documents(written, tmp_path):
+    _, out = written
+    for workers in (1, 2):
+        done = render_report(out, tmp_path / str(workers), name="cellA", workers=workers)
+        assert not done.failed
+    for name in ("report.html", "report.pdf"):
+        assert (tmp_path / "1" / name).read_bytes() == (tmp_path / "2" / name).read_bytes(), name
+
+
+def _square_unless_helper(parent: int):
+    import os
+
+    def draw(x):
+        if os.getpid() != parent:
+            os._exit(3)         # the helper dies on the first item it takes
+        return x * x
+    return draw
+
+
+def test_pool_draws_every_item_once_even_when_its_helper_dies():
+    import os
+
+    from cyclerkit.reports.pool import draw_all
+    got: list[tuple[int, int]] = []
+    draw_all(list(range(9)), lambda x: x * x, lambda i, r: got.append((i, r)), workers=2,
+             cost=lambda x: x, pack=lambda r: -r)
+    # each once; the costly first; the helper's results went through pack
+    assert sorted(i for i, _ in got) == list(range(9)) and all(abs(r) == i * i for i, r in got)
+    got.clear()
+    draw_all(list(range(6)), _square_unless_helper(os.getpid()), lambda i, r: got.append((i, r)), workers=2)
+    assert sorted(got) == [(i, i * i) for i in range(6)]
 
 
 def test_report_command_makes_the_same_document(written, tmp_path, capsys):

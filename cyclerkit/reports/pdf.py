@@ -134,7 +134,7 @@ class _Pages:
         def row(cells, colour="k"):
             self.need(lh)
             line = "  ".join(cell(cells[j] if j < len(cells) else "", j) for j in range(cols))
-            runs = [(m.start(), m.group()) for m in _RUN.finditer(line)]
+            runs = _runs(line)
             self.fig.add_artist(_MonoRow(MARGIN_X, self.y - fs * PT, runs, fs, colour))
             self.y -= lh
 
@@ -174,6 +174,18 @@ class _Pages:
             self.text(f"This figure could not be drawn: {image}", 8, color="#B00000", gap=0.5)
         if f.caption:
             self.text(f.caption, 7, color="0.3", gap=0.8)
+
+
+def _runs(line: str, gap: int = 8) -> list[tuple[int, str]]:
+    """(column, text) of the runs of *line*, blanks shorter than *gap* kept inside a run (a
+    text drawn costs the PDF backend about as much as eight glyphs)."""
+    out: list[tuple[int, str]] = []
+    for m in _RUN.finditer(line):
+        if out and m.start() - (out[-1][0] + len(out[-1][1])) < gap:
+            out[-1] = (out[-1][0], line[out[-1][0]:m.end()])
+        else:
+            out.append((m.start(), m.group()))
+    return out
 
 
 def _numeric(s: str) -> bool:

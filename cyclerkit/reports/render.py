@@ -81,7 +81,7 @@ class Rendered:
 
 def render_report(folder: str | Path, out_dir: str | Path | None = None, *,
                   formats: Sequence[str] = FORMATS, name: str | None = None, plots: bool = False,
-                  progress: ProgressCallback | None = None) -> Rendered:
+                  progress: ProgressCallback | None = None, workers: int | None = None) -> Rendered:
     """Write ``report.html`` and/or ``report.pdf`` for the results in *folder* into *out_dir*
     (default *folder*), each atomically; returns the paths.
 
@@ -99,10 +99,14 @@ def render_report(folder: str | Path, out_dir: str | Path | None = None, *,
         Also write each figure as a PNG file (:func:`.pngs.png_name`).
     progress : callable, optional
         ``progress(label, done, total)`` after each figure and each file.
+    workers : int, optional
+        Processes drawing the figures: 1 = this one only; default 2 where a forked helper can
+        draw next to it (:func:`.pool.default_workers`).  The documents are the same either way.
     """
     from .._io import atomic_path, write_text_atomic
-    from .html import draw_figure, render_html
+    from .html import render_html
     from .pdf import write_pdf
+    from .pool import draw_all
     formats = parse_formats(formats)
     rep, _ = build_report(folder, name=name)
     out = Path(out_dir) if out_dir is not None else Path(folder)
@@ -124,15 +128,24 @@ def render_report(folder: str | Path, out_dir: str | Path | None = None, *,
             import logging
             logging.getLogger("cyclerkit").warning(f"warning: report: figure '{title}' not drawn: {why}")
 
+    figures = rep.figures()
+    drawn: dict[int, tuple] = {}
+
+    def arrived(i: int, result: tuple) -> None:
+        drawn[i] = result
+        step(figures[i].title)
+
+    # the helper sends the PNG only (the PDF decodes it): pixels are ten times its size
+    draw_all(figures, _draw, arrived, workers=workers, cost=lambda f: f.size_in[0] * f.size_in[1],
+             pack=lambda r: (r[0], None))
     images: dict[str, bytes | str] = {}
-    pixels: dict = {}      # key -> the PNG's pixels (uint8 RGB) for the PDF
-    for f in rep.figures():
-        try:
-            images[f.key], pixels[f.key] = draw_figure(f)
-        except Exception as exc:  # noqa: BLE001 - one bad figure never stops the document
-            images[f.key] = f"{type(exc).__name__}: {exc}"
+    pixels: dict = {}      # key -> the PNG's pixels (uint8 RGB) for the PDF, where at hand
+    for i, f in enumerate(figures):    # in the report's order, whichever process drew them
+        images[f.key], rgb = drawn[i]
+        if isinstance(images[f.key], str):
             fail(f.title, images[f.key])
-        step(f.title)
+        elif rgb is not None:
+            pixels[f.key] = rgb
     rep.failed = failed
     written = []
     if "html" in formats:
@@ -147,6 +160,15 @@ def render_report(folder: str | Path, out_dir: str | Path | None = None, *,
         from .pngs import write_pngs
         written += write_pngs(images, out)
     return Rendered(written, list(rep.missing), list(failed))
+
+
+def _draw(f) -> tuple:
+    """``(png, pixels)`` of figure *f*, or ``(why it could not be drawn, None)``."""
+    from .html import draw_figure
+    try:
+        return draw_figure(f)
+    except Exception as exc:  # noqa: BLE001 - one bad figure never stops the document
+        return f"{type(exc).__name__}: {exc}", None
 
 
 def _footer() -> str:
