@@ -230,10 +230,24 @@ def test_pdf_has_pages_and_the_key_figures(written):
 def test_figures_drawn_by_a_helper_give_the_same_documents(written, tmp_path):
     _, out = written
     for workers in (1, 2):
-        done = render_report(out, tmp_path / str(workers), name="cellA", workers=workers)
+        done = render_report(out, tmp_path / str(workers), name="cellA", workers=workers, plots=workers == 1)
         assert not done.failed
     for name in ("report.html", "report.pdf"):
         assert (tmp_path / "1" / name).read_bytes() == (tmp_path / "2" / name).read_bytes(), name
+    # the PDF's images are the figures' pixels (it embeds the PNGs' compressed data as they are)
+    pypdf = pytest.importorskip("pypdf")
+    from PIL import Image
+    embedded: dict[str, np.ndarray] = {}     # the pages share their image objects
+    for page in pypdf.PdfReader(str(tmp_path / "1" / "report.pdf")).pages:
+        for name in page.images.keys():
+            if name not in embedded:
+                embedded[name] = np.asarray(page.images[name].image.convert("RGB"))
+    embedded = list(embedded.values())
+    pngs = sorted((tmp_path / "1").glob("*.png"))
+    assert len(embedded) == len(pngs) >= 8
+    for png in pngs:
+        px = np.asarray(Image.open(png).convert("RGB"))
+        assert any(e.shape == px.shape and np.array_equal(e, px) for e in embedded), png.name
 
 
 def _square_unless_helper(parent: int):

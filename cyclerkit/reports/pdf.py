@@ -75,6 +75,8 @@ class _Picture(Artist):
 class _Pages:
     def __init__(self, pdf, title: str):
         self.pdf, self.title = pdf, title
+        #: digest of a figure's pixels -> its PNG (see :func:`_reuse_pngs`)
+        self.encoded: dict[bytes, bytes] = {}
         self.fig = None
         self.n = 0
         self.y = 0.0
@@ -169,11 +171,68 @@ class _Pages:
         if rgb is not None:
             x0 = MARGIN_X + (WIDTH - w) / 2
             self.fig.add_artist(_Picture(rgb, (x0, self.y - h, w, h)))
+            if isinstance(image, bytes):
+                self.encoded[_digest(np.ascontiguousarray(rgb).tobytes())] = image
             self.y -= h + 0.05
         else:
             self.text(f"This figure could not be drawn: {image}", 8, color="#B00000", gap=0.5)
         if f.caption:
             self.text(f.caption, 7, color="0.3", gap=0.8)
+
+
+def _digest(data: bytes) -> bytes:
+    import hashlib
+    return hashlib.blake2b(data, digest_size=16).digest()
+
+
+def _png_rgb_stream(png: bytes) -> bytes | None:
+    """The compressed image data (the IDAT chunks, zlib with PNG row filters) of an 8-bit RGB,
+    non-interlaced PNG; None for any other PNG."""
+    import struct
+    import zlib
+    if png[:8] != b"\x89PNG\r\n\x1a\n":
+        return None
+    pos, data, ok = 8, [], False
+    while pos + 8 <= len(png):
+        length, kind = struct.unpack(">I4s", png[pos:pos + 8])
+        body = png[pos + 8:pos + 8 + length]
+        if len(body) != length or struct.unpack(">I", png[pos + 8 + length:pos + 12 + length] or b"\0" * 4)[0] != \
+                zlib.crc32(kind + body):
+            return None
+        if kind == b"IHDR":
+            ok = body[8:10] == b"\x08\x02" and body[12] == 0    # depth 8, RGB; not interlaced
+        elif kind == b"IDAT":
+            data.append(body)
+        elif kind == b"IEND":
+            break
+        pos += 12 + length
+    return b"".join(data) if ok and data else None
+
+
+def _reuse_pngs(pdf, encoded: dict[bytes, bytes]) -> None:
+    """Let *pdf* (a PdfPages) take each figure's image data from the figure's PNG instead of
+    compressing the same pixels again: a PDF image with PNG predictors holds exactly a PNG's
+    IDAT stream, and the PNG is already made for the HTML (re-compressing the figures was a
+    sixth of the PDF's time).
+
+    It replaces, on this PdfPages' file object only, matplotlib's ``_writePng(img) -> (data,
+    bit_depth, palette)`` (matplotlib 3.x); for an image that is not one of *encoded*, or if
+    that method is not there, matplotlib does what it always does."""
+    ensure = getattr(pdf, "_ensure_file", None)      # the file is made at the first page
+    file = ensure() if callable(ensure) else getattr(pdf, "_file", None)
+    original = getattr(file, "_writePng", None)
+    if original is None:
+        return
+
+    def write_png(img):
+        if getattr(img, "mode", None) == "RGB" and encoded:
+            png = encoded.get(_digest(img.tobytes()))
+            stream = _png_rgb_stream(png) if png is not None else None
+            if stream is not None:
+                return stream, 8, None
+        return original(img)
+
+    file._writePng = write_png
 
 
 def _runs(line: str, gap: int = 8) -> list[tuple[int, str]]:
@@ -202,6 +261,7 @@ def write_pdf(report: Report, path: Path, images: dict[str, bytes | str],
     with matplotlib.rc_context(rc()), PdfPages(path, metadata={"Title": report.title, "Creator": "cyclerkit",
                                                                 "CreationDate": None}) as pdf:
         pg = _Pages(pdf, report.title)
+        _reuse_pngs(pdf, pg.encoded)
         pg.new()
         pg.text(report.title, 16, weight="bold", gap=0.2)
         if report.subtitle:
