@@ -8,11 +8,16 @@
 3. Times a baseline in the same process (one 1000-point line figure drawn and saved as PNG),
    so the figures can be compared across machines as a ratio.
 
-Run: ``python benchmarks/report_speed.py [--rows N]``.  Prints the figures.
+Wall and CPU time (this process and the forked figure helper, :mod:`cyclerkit.reports.pool`,
+which draws next to it where a CPU is idle) are printed; ``--workers 1`` / ``2`` forces one or
+the other, and the other is then timed back-to-back too (``--compare``).
+
+Run: ``python benchmarks/report_speed.py [--rows N] [--workers N] [--compare]``.  Prints the figures.
 """
 from __future__ import annotations
 
 import argparse
+import resource
 import tempfile
 import time
 import warnings
@@ -38,9 +43,19 @@ def _baseline_s(repeat: int = 5) -> float:
     return best
 
 
+def _cpu_s() -> tuple[float, float]:
+    """CPU seconds of this process and of its (finished) children."""
+    me, kids = resource.getrusage(resource.RUSAGE_SELF), resource.getrusage(resource.RUSAGE_CHILDREN)
+    return me.ru_utime + me.ru_stime, kids.ru_utime + kids.ru_stime
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rows", type=int, default=1_000_000, help="target rows of the pulse test")
+    ap.add_argument("--workers", type=int, choices=(1, 2), default=None,
+                    help="processes drawing the figures (default: 2 where a CPU is idle)")
+    ap.add_argument("--compare", action="store_true",
+                    help="also render with the other number of drawing processes, back-to-back")
     args = ap.parse_args(argv)
 
     from cyclerkit.cell import synthetic as syn
@@ -72,9 +87,19 @@ def main(argv=None) -> int:
         t_data = time.perf_counter() - t0
         size = sum(p.stat().st_size for p in (out / "report_data").iterdir())
         marks: list[tuple[str, float]] = []
+        c0 = _cpu_s()
         t0 = time.perf_counter()
-        done = render_report(out, progress=lambda label, k, n: marks.append((label, time.perf_counter())))
+        done = render_report(out, progress=lambda label, k, n: marks.append((label, time.perf_counter())),
+                             workers=args.workers)
         t_render = time.perf_counter() - t0
+        cpu = [b - a for a, b in zip(c0, _cpu_s())]
+        other = None
+        if args.compare:
+            w = 1 if done.workers == 2 else 2
+            c1 = _cpu_s()
+            t1 = time.perf_counter()
+            render_report(out, Path(tmp) / "again", workers=w)
+            other = (w, time.perf_counter() - t1, [b - a for a, b in zip(c1, _cpu_s())])
         steps = [(lab, t1 - tp) for (lab, t1), tp in zip(marks, [t0] + [m[1] for m in marks[:-1]])]
         sizes = ", ".join(f"{p.name} {p.stat().st_size / 1e6:.2f} MB" for p in done.paths)
     base = _baseline_s()
@@ -83,6 +108,12 @@ def main(argv=None) -> int:
     print(f"result.write: {t_write:.2f} s, of which report data {t_data:.2f} s ({size / 1e3:.0f} kB)")
     print(f"report (html + pdf): {t_render:.2f} s  (target < 15 s) -> {sizes}; "
           f"{'OK' if t_render < 15 else 'OVER TARGET'}")
+    print(f"  figures drawn by {done.workers} process{'es' if done.workers > 1 else ''}; CPU {cpu[0]:.2f} s here"
+          + (f" + {cpu[1]:.2f} s in the helper" if done.workers > 1 else ""))
+    if other is not None:
+        w, t, c = other
+        print(f"  back-to-back with {w} process{'es' if w > 1 else ''}: {t:.2f} s, CPU {c[0]:.2f} s here"
+              + (f" + {c[1]:.2f} s in the helper" if w > 1 else ""))
     print(f"baseline (one 1000-point PNG figure): {base * 1e3:.0f} ms; report / baseline = {t_render / base:.0f}")
     if done.failed or done.missing:
         print(f"not drawn: {done.failed}; missing: {done.missing}")

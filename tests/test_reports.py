@@ -376,3 +376,22 @@ def test_characterise_report_equals_a_later_report(sample_data, tmp_path):
     text = "\n".join(p.extract_text() for p in pypdf.PdfReader(str(out / "report.pdf")).pages)
     assert f"{params['capacity_Ah']:.4g} Ah" in text
     assert f"{params['validation'][0]['rmse_mV']:.2f}" in text
+
+
+def test_png_stream_for_the_pdf_is_the_rgb_image_data_only():
+    import io
+    import zlib
+
+    from PIL import Image
+
+    from cyclerkit.reports.pdf import _png_rgb_stream
+    px = np.random.default_rng(0).integers(0, 256, size=(7, 5, 3), dtype=np.uint8)
+    buf = io.BytesIO()
+    Image.fromarray(px).save(buf, format="png", compress_level=2)
+    rows = zlib.decompress(_png_rgb_stream(buf.getvalue()))
+    assert len(rows) == 7 * (1 + 5 * 3)                  # a filter byte and the RGB bytes per row
+    for mode, kw in (("RGBA", {}), ("L", {}), ("P", {})):
+        buf = io.BytesIO()
+        Image.fromarray(px).convert(mode).save(buf, format="png", **kw)
+        assert _png_rgb_stream(buf.getvalue()) is None, (mode, kw)
+    assert _png_rgb_stream(b"not a png") is None

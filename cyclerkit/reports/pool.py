@@ -55,7 +55,7 @@ def default_workers(n_figures: int) -> int:
 
 def draw_all(items: Sequence[Any], draw: Callable[[Any], Any], done: Callable[[int, Any], None], *,
              workers: int | None = None, cost: Callable[[Any], float] | None = None,
-             pack: Callable[[Any], Any] | None = None) -> None:
+             pack: Callable[[Any], Any] | None = None) -> int:
     """Call ``draw(items[i])`` for every item, in this process and (*workers* = 2) a forked
     helper, and ``done(i, result)`` in this process as each result arrives.
 
@@ -76,6 +76,11 @@ def draw_all(items: Sequence[Any], draw: Callable[[Any], Any], done: Callable[[i
     pack : callable, optional
         Applied by the helper to a result before sending it (keep what crosses small: the helper
         waits while this process, busy drawing, has not read the pipe).
+
+    Returns
+    -------
+    int
+        The processes that drew (1 or 2).
     """
     n = len(items)
     order = sorted(range(n), key=lambda i: -cost(items[i])) if cost is not None else list(range(n))
@@ -84,7 +89,7 @@ def draw_all(items: Sequence[Any], draw: Callable[[Any], Any], done: Callable[[i
     if workers < 2 or n < 2:
         for i in order:
             done(i, draw(items[i]))
-        return
+        return 1
     ctx = mp.get_context("fork")
     counter = ctx.Value("i", 0)            # next position in *order*, shared by both processes
     recv, send = ctx.Pipe(duplex=False)
@@ -117,14 +122,9 @@ def draw_all(items: Sequence[Any], draw: Callable[[Any], Any], done: Callable[[i
                 seen.add(i)
                 done(i, result)
 
-    gave_up = False
+    gave_up, finished = False, False
     try:
-        while True:
-            with counter.get_lock():
-                k = counter.value
-                counter.value += 1
-            if k >= n:
-                break
+        while (k := _take(counter, n)) is not None:
             i = order[k]
             result = draw(items[i])
             seen.add(i)
@@ -140,8 +140,9 @@ def draw_all(items: Sequence[Any], draw: Callable[[Any], Any], done: Callable[[i
                 break
             quiet.wait(0.02)
         collect()
+        finished = True
     finally:
-        helper.join(timeout=0.0 if gave_up else 5.0)
+        helper.join(timeout=5.0 if finished and not gave_up else 0.0)
         if helper.is_alive():
             helper.terminate()
             helper.join()
@@ -152,6 +153,7 @@ def draw_all(items: Sequence[Any], draw: Callable[[Any], Any], done: Callable[[i
         if i not in seen:
             seen.add(i)
             done(i, draw(items[i]))
+    return 2
 
 
 def _widen(conn, size: int = 1 << 20) -> None:
@@ -164,14 +166,24 @@ def _widen(conn, size: int = 1 << 20) -> None:
         pass
 
 
+def _take(counter, n: int) -> int | None:
+    """The next position to draw, or None when all are taken (or the lock is not free for
+    :data:`HELPER_SILENCE_S`: a helper killed while holding it; this process then draws what is
+    left)."""
+    lock = counter.get_lock()
+    if not lock.acquire(timeout=HELPER_SILENCE_S):
+        return None
+    try:
+        k = counter.value
+        counter.value = k + 1
+    finally:
+        lock.release()
+    return k if k < n else None
+
+
 def _helper(items, order, draw, pack, counter, send) -> None:
     try:
-        while True:
-            with counter.get_lock():
-                k = counter.value
-                counter.value += 1
-            if k >= len(order):
-                break
+        while (k := _take(counter, len(order))) is not None:
             i = order[k]
             result = draw(items[i])
             send.send((i, pack(result) if pack is not None else result))

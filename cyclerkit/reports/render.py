@@ -77,6 +77,8 @@ class Rendered:
     paths: list[Path]
     missing: list[tuple[str, str, str]] = field(default_factory=list)
     failed: list[tuple[str, str]] = field(default_factory=list)
+    #: processes that drew the figures (2: with a forked helper, :mod:`.pool`)
+    workers: int = 1
 
 
 def render_report(folder: str | Path, out_dir: str | Path | None = None, *,
@@ -136,7 +138,7 @@ def render_report(folder: str | Path, out_dir: str | Path | None = None, *,
         step(figures[i].title)
 
     # the helper sends the PNG only (the PDF decodes it): pixels are ten times its size
-    draw_all(figures, _draw, arrived, workers=workers, cost=lambda f: f.size_in[0] * f.size_in[1],
+    used = draw_all(figures, _draw, arrived, workers=workers, cost=lambda f: f.size_in[0] * f.size_in[1],
              pack=lambda r: (r[0], None))
     images: dict[str, bytes | str] = {}
     pixels: dict = {}      # key -> the PNG's pixels (uint8 RGB) for the PDF, where at hand
@@ -159,7 +161,7 @@ def render_report(folder: str | Path, out_dir: str | Path | None = None, *,
     if plots:
         from .pngs import write_pngs
         written += write_pngs(images, out)
-    return Rendered(written, list(rep.missing), list(failed))
+    return Rendered(written, list(rep.missing), list(failed), used)
 
 
 def _draw(f) -> tuple:
