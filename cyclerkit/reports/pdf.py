@@ -30,7 +30,7 @@ _RUN = re.compile(r"\S+(?: \S+)*")
 
 class _MonoRow(Artist):
     """One row of a table in the monospaced font, drawn as its runs of text at their character
-    columns (*runs*: (column, text)).
+    columns (*runs*: (column, text), from :func:`_runs`).
 
     The PDF backend lays out and embeds text glyph by glyph, blanks included; the padding of
     the columns was half the glyphs of a report's tables.  The runs are placed where the whole
