@@ -219,6 +219,59 @@ def test_pdf_has_pages_and_the_key_figures(written):
     assert f"{ea['ea_J_per_mol'] / 1e3:.1f} ± {ea['ea_stderr_J_per_mol'] / 1e3:.1f} kJ/mol" in text
     assert f"{params['validation'][0]['rmse_mV']:.2f}" in text
     assert "Parameter tables" in text and EVIL in text.replace("\n", "")
+    # a table row reads as one line, its cells in order (the PDF draws a row as runs of text)
+    lines = [ln.split() for ln in text.splitlines()]
+    assert ["capacity", f"{params['capacity_Ah']:.4g}", "Ah"] in lines
+    tab = pd.read_csv(sorted(out.glob("table_*.csv"))[-1])
+    assert any(ln[:3] == [f"{tab['soc'].iloc[1]:.3g}", f"{tab['ocv_V'].iloc[1]:.4f}",
+                          f"{tab['ocv_charge_V'].iloc[1]:.4f}"] for ln in lines)
+
+
+def test_figures_drawn_by_a_helper_give_the_same_documents(written, tmp_path):
+    _, out = written
+    for workers in (1, 2):
+        done = render_report(out, tmp_path / str(workers), name="cellA", workers=workers, plots=workers == 1)
+        assert not done.failed
+    for name in ("report.html", "report.pdf"):
+        assert (tmp_path / "1" / name).read_bytes() == (tmp_path / "2" / name).read_bytes(), name
+    # the PDF's images are the figures' pixels (it embeds the PNGs' compressed data as they are)
+    pypdf = pytest.importorskip("pypdf")
+    from PIL import Image
+    embedded: dict[str, np.ndarray] = {}     # the pages share their image objects
+    for page in pypdf.PdfReader(str(tmp_path / "1" / "report.pdf")).pages:
+        for name in page.images.keys():
+            if name not in embedded:
+                embedded[name] = np.asarray(page.images[name].image.convert("RGB"))
+    embedded = list(embedded.values())
+    pngs = sorted((tmp_path / "1").glob("*.png"))
+    assert len(embedded) == len(pngs) >= 8
+    for png in pngs:
+        px = np.asarray(Image.open(png).convert("RGB"))
+        assert any(e.shape == px.shape and np.array_equal(e, px) for e in embedded), png.name
+
+
+def _square_unless_helper(parent: int):
+    import os
+
+    def draw(x):
+        if os.getpid() != parent:
+            os._exit(3)         # the helper dies on the first item it takes
+        return x * x
+    return draw
+
+
+def test_pool_draws_every_item_once_even_when_its_helper_dies():
+    import os
+
+    from cyclerkit.reports.pool import draw_all
+    got: list[tuple[int, int]] = []
+    draw_all(list(range(9)), lambda x: x * x, lambda i, r: got.append((i, r)), workers=2,
+             cost=lambda x: x, pack=lambda r: -r)
+    # each once; the costly first; the helper's results went through pack
+    assert sorted(i for i, _ in got) == list(range(9)) and all(abs(r) == i * i for i, r in got)
+    got.clear()
+    draw_all(list(range(6)), _square_unless_helper(os.getpid()), lambda i, r: got.append((i, r)), workers=2)
+    assert sorted(got) == [(i, i * i) for i in range(6)]
 
 
 def test_report_command_makes_the_same_document(written, tmp_path, capsys):
@@ -323,3 +376,22 @@ def test_characterise_report_equals_a_later_report(sample_data, tmp_path):
     text = "\n".join(p.extract_text() for p in pypdf.PdfReader(str(out / "report.pdf")).pages)
     assert f"{params['capacity_Ah']:.4g} Ah" in text
     assert f"{params['validation'][0]['rmse_mV']:.2f}" in text
+
+
+def test_png_stream_for_the_pdf_is_the_rgb_image_data_only():
+    import io
+    import zlib
+
+    from PIL import Image
+
+    from cyclerkit.reports.pdf import _png_rgb_stream
+    px = np.random.default_rng(0).integers(0, 256, size=(7, 5, 3), dtype=np.uint8)
+    buf = io.BytesIO()
+    Image.fromarray(px).save(buf, format="png", compress_level=2)
+    rows = zlib.decompress(_png_rgb_stream(buf.getvalue()))
+    assert len(rows) == 7 * (1 + 5 * 3)                  # a filter byte and the RGB bytes per row
+    for mode, kw in (("RGBA", {}), ("L", {}), ("P", {})):
+        buf = io.BytesIO()
+        Image.fromarray(px).convert(mode).save(buf, format="png", **kw)
+        assert _png_rgb_stream(buf.getvalue()) is None, (mode, kw)
+    assert _png_rgb_stream(b"not a png") is None
