@@ -10,7 +10,8 @@ frames, tables, metadata and errors must be identical, floats bit for bit.
 wherever it applies; ``--damaged N`` adds synthetic Arbin / Maccor / Neware
 exports of N rows with the damage real files show (short rows, a flipped
 byte, a cut-off last line, a lone carriage return, blank lines, a byte that
-is not UTF-8, a null word, an infinite value, a long row).
+is not UTF-8, a null word, an infinite value, a long row, a record counter that is
+not an integer, -0 or beyond int64).
 
 Usage: ``python benchmarks/parse_identity.py [--rev REV] [--fast] [--damaged 20000] [FILES...]``
 """
@@ -137,6 +138,10 @@ def _damaged(folder: Path, rows: int) -> list[str]:
         edit("empty_last_cells", b"\n".join(ln + sep if k > (1 if kind == "maccor" else 0) and ln else ln
                                             for k, ln in enumerate(lines)))
         edit("space_number", with_line(mid, sep.join([b" " + fields[0]] + fields[1:])))
+        # the record counter (first field of all three) read as integers by the fast path
+        edit("counter_decimal", with_line(mid, sep.join([fields[0] + b".5"] + fields[1:])))
+        edit("counter_negative_zero", with_line(mid, sep.join([b"-0"] + fields[1:])))
+        edit("counter_huge", with_line(mid, sep.join([b"123456789012345678901234"] + fields[1:])))
     return out
 
 

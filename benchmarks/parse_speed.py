@@ -14,7 +14,9 @@ measures, as whole processes interleaved in one run (best of ``--repeat``):
 
 For each it prints the wall time and the peak resident memory of the
 process (its ``VmHWM``, which counts the pages of a memory-mapped input) and
-the ratios of cyclerkit to the floors.  Targets: cyclerkit within
+the ratios of cyclerkit to the floors.  cyclerkit runs from compiled
+bytecode (``__pycache__``, as an installed package does; the floors' polars
+and pyarrow do too), whatever ``PYTHONDONTWRITEBYTECODE`` says.  Targets: cyclerkit within
 1.3x of the polars floor in time and 1.2x in memory.  The machine is shared:
 figures are only comparable within one run.
 
@@ -118,6 +120,11 @@ def main() -> None:
 
     work = Path(tempfile.mkdtemp(prefix="cyclerkit-bench-"))
     env = {**os.environ, "PYTHONPATH": str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", "")}
+    # an installed cyclerkit runs from compiled bytecode, as polars and pyarrow do here: a shell that
+    # sets PYTHONDONTWRITEBYTECODE would make every cyclerkit run compile its modules again (~0.1 s)
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
+    subprocess.run([sys.executable, "-m", "compileall", "-q", str(REPO / "cyclerkit")], stdout=subprocess.DEVNULL,
+                   env=env, check=True)
     frame = synthetic_frame(args.rows)
     kinds = [k.strip() for k in args.layouts.split(",") if k.strip()]
     have_pyprobe = importlib.util.find_spec("pyprobe") is not None

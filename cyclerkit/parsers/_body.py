@@ -29,6 +29,9 @@ from ._fast import read_fast
 from ._layout import Layout
 from ._source import Body
 
+#: Canonical columns the record keeps as integers (see :func:`~._record.build_record`).
+COUNTERS = ("step_id", "cycle_count", "record_index", "step_count")
+
 NULLS = ["", "N/A", "NA", "nan", "NaN", "NAN", "null", "NULL", "-", "--", "#N/A", "inf", "-inf"]
 
 #: How many dropped rows are named one by one before a summary line.
@@ -175,7 +178,8 @@ def _read(body: Body, sample, names, mapping, delimiter, first_line, encoding, l
     # a large undamaged body: polars' faster reader where it provably gives pyarrow's columns
     encoded = frozenset(names[i] for t, (i, _, spec) in mapping.items() if t == "_state" and spec.kind == "str")
     views = frozenset(names[i] for i, _, spec in mapping.values() if spec.kind == "duration")
-    table = read_fast(body, sample, names, include, types, delimiter, NULLS, encoded, views) \
+    counters = frozenset(names[i] for t, (i, _, _) in mapping.items() if t in COUNTERS)
+    table = read_fast(body, sample, names, include, types, delimiter, NULLS, encoded, views, counters) \
         if quote is False and decimal == "." and line_numbers is None and encoding.startswith("utf") else None
     undecodable: list[BaseException] = []
     try:

@@ -164,9 +164,20 @@ def _dictionary(pl, s, null_words: list[str], max_labels: int = 4096) -> pa.Dict
     return dictionary_codes(codes.to_arrow(), labels)
 
 
+def _int_like(text: str) -> bool:
+    return text.isascii() and (text[1:] if text[:1] == "-" else text).isdigit()
+
+
+def _polars_read(pl, src, pre: bytes, schema: dict, names: list[str], wanted: list[str], delimiter: str):
+    """polars' read of the *wanted* columns; raises where polars cannot parse a cell."""
+    return pl.read_csv(src.path, has_header=False, skip_lines=pre.count(b"\n"), schema=schema,
+                       columns=[names.index(c) for c in wanted], separator=delimiter, quote_char=None,
+                       encoding="utf8", raise_if_empty=False)
+
+
 def read_fast(body: Body, sample: bytes, names: list[str], include: list[str], types: dict, delimiter: str,
-              nulls: list[str], encoded: frozenset = frozenset(), views: frozenset = frozenset()
-              ) -> pa.Table | None:
+              nulls: list[str], encoded: frozenset = frozenset(), views: frozenset = frozenset(),
+              counters: frozenset = frozenset()) -> pa.Table | None:
     """The *include* columns of *body* as pyarrow's reader would give them
     (``float64`` and ``string`` columns named as in *names*), or None where
     polars cannot be shown to give the same (the caller reads the body
@@ -176,7 +187,15 @@ def read_fast(body: Body, sample: bytes, names: list[str], include: list[str], t
     words) come dictionary-encoded, as ``pyarrow.compute.dictionary_encode``
     would encode them: labels in the order of their first row.  Text
     columns named in *views* (durations, read by
-    :func:`~._durations.hms_seconds`) come as polars' own string views."""
+    :func:`~._durations.hms_seconds`) come as polars' own string views.
+
+    Number columns named in *counters* (step, cycle and record counters: the
+    record keeps them as integers, so ``-0`` and ``0`` are the same) are
+    parsed as integers where the sample shows integers - polars reads
+    integers about twice as fast as decimals - and handed on as the same
+    ``float64`` values (every integer below 2**53 is exact in both, larger
+    ones round alike); a cell that is not an integer makes polars read them
+    as decimals after all."""
     src = body.source
     if (src.in_memory or not body.plain or len(delimiter) != 1 or delimiter in "\r\n\"" or not names
             or src.size - body.offset < FAST_MIN_BYTES):
@@ -196,6 +215,9 @@ def read_fast(body: Body, sample: bytes, names: list[str], include: list[str], t
         cells = [f[-1].decode("utf-8", "replace") for f in first[:-1] if len(f) == nf]
         schema[canary] = pl.Float64 if cells and all(_float_like(c) for c in cells) else pl.String
     wanted = list(dict.fromkeys(include + [canary]))
+    rows = [ln.rstrip(b"\r").split(delimiter.encode()) for ln in sample.split(b"\n")[:50] if ln.strip()][:-1]
+    as_int = {name for name in counters if schema.get(name) == pl.Float64 and rows and all(
+        len(f) == nf and _int_like(f[names.index(name)].decode("latin-1").strip()) for f in rows)}
     scan = _Scan(src.path, body.offset, ord(delimiter))
     worker = threading.Thread(target=scan.run, name="cyclerkit-scan", daemon=True)
     worker.start()
@@ -204,9 +226,13 @@ def read_fast(body: Body, sample: bytes, names: list[str], include: list[str], t
         # number column then fails on a null word (the safe path reads it) except for nan/NaN (NaN
         # either way) and inf/-inf (pyarrow makes them null = NaN: refused below); in text columns
         # the null words are made null afterwards
-        df = pl.read_csv(src.path, has_header=False, skip_lines=pre.count(b"\n"), schema=schema,
-                         columns=[names.index(c) for c in wanted], separator=delimiter, quote_char=None,
-                         encoding="utf8", raise_if_empty=False)
+        try:
+            df = _polars_read(pl, src, pre, {**schema, **{c: pl.Int64 for c in as_int}}, names, wanted, delimiter)
+        except Exception:  # noqa: BLE001 - a counter cell that is not an integer (or damage): as decimals
+            if not as_int:
+                raise
+            as_int = set()
+            df = _polars_read(pl, src, pre, schema, names, wanted, delimiter)
     except Exception:  # noqa: BLE001 - any refusal (a bad number, bad UTF-8): the safe path decides
         return None
     finally:
@@ -234,7 +260,9 @@ def read_fast(body: Body, sample: bytes, names: list[str], include: list[str], t
         # the joined array): the frame is never held twice
         s = df.get_column(name).rechunk()
         df = df.drop(name)
-        if schema[name] == pl.Float64:
+        if name in as_int:
+            cols[name] = from_numpy(s.cast(pl.Float64).to_numpy())
+        elif schema[name] == pl.Float64:
             values = s.to_numpy()
             if np.isinf(values).any():
                 return None  # 'inf' is null (NaN) for pyarrow, 'Inf' infinite: polars cannot tell them apart

@@ -83,7 +83,7 @@ def step_type_from_states(code: np.ndarray) -> pa.DictionaryArray:
     """Canonical step types (``CHG``, ``DCH``, ``REST``, ``OTHER``) of the state codes."""
     idx = np.where(code == 1.0, 0, np.where(code == -1.0, 1, np.where(code == 0.0, 2, 3)))
     cats = np.array(["CHG", "DCH", "REST", "OTHER"], dtype=object)
-    used = np.unique(idx)
+    used = np.flatnonzero(np.bincount(idx, minlength=4))  # np.unique's values, without sorting every row
     remap = np.full(4, -1)
     remap[used] = np.arange(len(used))
     return dictionary(remap[idx], list(cats[used]))
