@@ -293,6 +293,35 @@ def test_fast_duration_path_equals_the_regex_path():
     np.testing.assert_array_equal(fast, slow)
 
 
+
+@pytest.mark.parametrize("hour_digits", [1, 2, 3, 5, 6, 12])
+@pytest.mark.parametrize("view", [False, True])
+def test_fast_durations_of_one_length_equal_the_regex_path(hour_digits, view):
+    """Cells of one length (one block, every row read at once; 32-bit sums up
+    to 5 hour digits, 64-bit beyond) as plain and as string-view arrays, with
+    damaged cells among them: each number is the regex path's, and only the
+    damaged cells are NaN."""
+    import pyarrow as pa
+
+    from cyclerkit.parsers._record import hms_seconds, parse_duration
+    rng = np.random.default_rng(hour_digits)
+    n = 3000
+    h = rng.integers(0, 10 ** hour_digits, n)
+    cells = [f"{a:0{hour_digits}d}:{b:02d}:{c:02d}" for a, b, c in
+             zip(h, rng.integers(0, 60, n), rng.integers(0, 60, n))]
+    cells[0] = "9" * hour_digits + ":59:59"  # the largest of the shape
+    bad = {7: "x", 100: ":", 2999: "/"}
+    for k, ch in bad.items():
+        pos = k % len(cells[k])
+        cells[k] = cells[k][:pos] + ch + cells[k][pos + 1:]
+    arr = pa.array(cells, type=pa.string_view() if view else pa.string())
+    fast = hms_seconds(arr)
+    slow = parse_duration(pa.array(cells + ["0d 00:00:01.5"]))[:-1]
+    nan = np.isnan(fast)
+    assert sorted(np.flatnonzero(nan)) == sorted(bad)
+    np.testing.assert_array_equal(fast[~nan], slow[~nan])
+    assert fast[0] == int("9" * hour_digits) * 3600 + 59 * 60 + 59
+
 def test_parquet_round_trip_of_a_text_export(tmp_path):
     from cyclerkit.parsers import read_table
     from cyclerkit.parsers.parquet import read_parquet, write_parquet

@@ -63,9 +63,10 @@ def _hms_block(arr: pa.Array) -> np.ndarray:
     usable = valid_mask(arr) & (lengths >= 7) & (lengths <= MAX_HOUR_DIGITS + 7 + MAX_FRACTION_DIGITS)
     if not usable.any() or not data.size:
         return out
-    counts = np.bincount(lengths[usable])
-    for length in np.flatnonzero(counts):
-        rows = np.flatnonzero(usable & (lengths == length))
+    # one length in every row (the usual case) needs no grouping of the rows by length
+    uniform = bool(usable.all()) and int(lengths.min()) == int(lengths.max())
+    for length in [int(lengths[0])] if uniform else np.flatnonzero(np.bincount(lengths[usable])):
+        rows = np.arange(len(arr)) if uniform else np.flatnonzero(usable & (lengths == length))
         step = np.diff(starts)
         if len(rows) == len(arr) and (len(arr) == 1 or (step == step[0]).all()):
             # fixed-width cells at a fixed stride (back to back, or inline in string views: the usual
@@ -102,26 +103,27 @@ def _hms_rows(grid: np.ndarray, rows: np.ndarray, out: np.ndarray) -> None:
         sel = np.arange(len(grid)) if first is None else np.flatnonzero(first == hd)
         sub = grid if first is None else grid[sel]
         digits = sub - np.uint8(_ZERO)  # uint8: anything that is not a digit wraps to >= 10
-
-        def is_digit(k: int) -> np.ndarray:
-            return digits[:, k] < 10
-        ok = (sub[:, hd + 3] == _COLON) & is_digit(hd + 1) & is_digit(hd + 2) & is_digit(hd + 4) & is_digit(hd + 5)
-        hours = np.zeros(len(sub), dtype=np.int64)
-        for k in range(hd):
-            ok &= is_digit(k)
+        marks = (hd, hd + 3, hd + 6) if tail else (hd, hd + 3)
+        ok = (digits[:, [k for k in range(length) if k not in marks]] < 10).all(axis=1) & (sub[:, hd + 3] == _COLON)
+        # up to 5 hour digits the whole seconds fit 32 bits (fewer bytes per pass; the same integers)
+        whole_type = np.int32 if hd <= 5 else np.int64
+        hours = digits[:, 0].astype(whole_type)
+        for k in range(1, hd):
             hours = hours * 10 + digits[:, k]
-        ss = digits[:, hd + 4].astype(np.int64) * 10 + digits[:, hd + 5]
-        whole = hours * 3600 + (digits[:, hd + 1].astype(np.int64) * 10 + digits[:, hd + 2]) * 60 + ss
+        ss = digits[:, hd + 4].astype(whole_type) * 10 + digits[:, hd + 5]
+        whole = hours * 3600 + (digits[:, hd + 1].astype(whole_type) * 10 + digits[:, hd + 2]) * 60 + ss
         if tail:
             ok &= sub[:, hd + 6] == _DOT
-            num = ss
+            num = ss.astype(np.int64)
             for k in range(hd + 7, length):
-                ok &= is_digit(k)
                 num = num * 10 + digits[:, k]
             sec = (whole - ss).astype("float64") + num / 10.0 ** (tail - 1)
         else:
             sec = whole.astype("float64")
-        out[rows[sel[ok]]] = sec[ok]
+        if first is None and len(rows) == len(out) and ok.all():
+            out[:] = sec  # every cell read: no gather and scatter of row numbers
+        else:
+            out[rows[sel[ok]]] = sec[ok]
 
 
 __all__ = ["hms_seconds", "string_buffers"]

@@ -167,7 +167,9 @@ def voltage_response(voltage_V: np.ndarray, current_A: np.ndarray) -> SignEviden
     noise = float(np.median(dv_all[steady])) if steady.any() else 0.0
     # 5x the typical sample-to-sample change of steady stretches: noise alone
     # crosses it on fewer than 1 in 1000 edges
-    vthr = max(5.0 * noise, 1e-4 * max(float(np.median(np.abs(v))), 1e-9))
+    vthr = 5.0 * noise
+    if 1e-4 * max(float(np.max(np.abs(v))), 1e-9) > vthr:  # else the median below cannot win (it is <= the max)
+        vthr = max(vthr, 1e-4 * max(float(np.median(np.abs(v))), 1e-9))
     k = np.flatnonzero(np.abs(di) > thr) + 1  # the current changed between k-1 and k
     if k.size:
         nxt = np.minimum(k + 1, n - 1)
