@@ -80,11 +80,12 @@ def synthetic_frame(n: int, seed: int = 0) -> pd.DataFrame:
 #: to the process's own memory map (``ru_maxrss`` would carry the parent's
 #: peak over ``exec``), so it measures the command alone.
 WRAP = """
-import atexit, runpy, sys
+import atexit, os, runpy, sys
 def _peak():
     with open("/proc/self/status") as fh:
         kb = next(int(l.split()[1]) for l in fh if l.startswith("VmHWM:"))
-    sys.stderr.write(f"\\nPEAK_KB {kb}\\n")
+    t = os.times()
+    sys.stderr.write(f"\\nPEAK_KB {kb} CPU_S {t.user + t.system}\\n")
 atexit.register(_peak)
 mode, target = sys.argv[1], sys.argv[2]
 sys.argv = sys.argv[2:]
@@ -95,9 +96,9 @@ else:
 """
 
 
-def run(cmd: list[str], env: dict | None = None) -> tuple[float, float]:
-    """Wall seconds and peak RSS (MiB) of one child process (*cmd* starts
-    with ``-m module`` or ``-c code``)."""
+def run(cmd: list[str], env: dict | None = None) -> tuple[float, float, float]:
+    """Wall seconds, peak RSS (MiB) and CPU seconds (user + system, every
+    thread) of one child process (*cmd* starts with ``-m module`` or ``-c code``)."""
     t0 = time.perf_counter()
     proc = subprocess.run([sys.executable, "-c", WRAP] + cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
                           env=env)
@@ -105,8 +106,8 @@ def run(cmd: list[str], env: dict | None = None) -> tuple[float, float]:
     err = proc.stderr.decode(errors="replace")
     if proc.returncode != 0:
         raise RuntimeError(f"{cmd[:3]} failed: {err[-800:]}")
-    kb = int(err.rsplit("PEAK_KB", 1)[1].split()[0])
-    return wall, kb / 1024.0
+    fields = err.rsplit("PEAK_KB", 1)[1].split()
+    return wall, int(fields[0]) / 1024.0, float(fields[2])
 
 
 def main() -> None:
@@ -131,14 +132,15 @@ def main() -> None:
     print(f"{args.rows:,} rows per file; best of {args.repeat} interleaved runs; work folder {work}")
     print("(shared machine: compare figures within this run only)")
     header = (f"{'layout':8s} {'MB':>6s} | {'polars s':>8s} {'MiB':>6s} | {'pyarrow s':>9s} {'MiB':>6s} | "
-              f"{'cyclerkit s':>11s} {'MiB':>6s} | {'t/polars':>8s} {'m/polars':>8s} {'t/pyarrow':>9s}"
+              f"{'cyclerkit s':>11s} {'MiB':>6s} | {'t/polars':>8s} {'m/polars':>8s} {'t/pyarrow':>9s} | "
+              f"{'cpu pl s':>8s} {'cpu ck s':>8s} {'cpu/pl':>7s}"
               + (f" | {'pyprobe s':>9s} {'t/pyprobe':>9s}" if have_pyprobe else ""))
     print(header)
     for kind in kinds:
         writer, skip, sep = LAYOUTS[kind]
         src = work / f"bench_{kind}.{'txt' if kind == 'maccor' else 'csv'}"
         getattr(writers, writer)(frame, src)
-        best = {k: (np.inf, np.inf) for k in ("polars", "pyarrow", "cyclerkit", "pyprobe")}
+        best = {k: (np.inf, np.inf, np.inf) for k in ("polars", "pyarrow", "cyclerkit", "pyprobe")}
         for _ in range(args.repeat):
             jobs = {
                 "polars": ["-c", POLARS, str(src), str(skip), sep, str(work / "pl.parquet")],
@@ -149,25 +151,27 @@ def main() -> None:
                 jobs["pyprobe"] = ["-c", PYPROBE, src.name, str(work), kind]
             for name, cmd in jobs.items():
                 try:
-                    wall, mem = run(cmd, env)
+                    wall, mem, cpu = run(cmd, env)
                 except RuntimeError as exc:
                     if name != "pyprobe":
                         raise
                     print(f"  pyprobe failed: {exc}")
                     have_pyprobe = False
                     continue
-                best[name] = (min(best[name][0], wall), min(best[name][1], mem))
-        pl_s, pl_m = best["polars"]
-        pa_s, pa_m = best["pyarrow"]
-        ck_s, ck_m = best["cyclerkit"]
+                best[name] = (min(best[name][0], wall), min(best[name][1], mem), min(best[name][2], cpu))
+        pl_s, pl_m, pl_c = best["polars"]
+        pa_s, pa_m, _ = best["pyarrow"]
+        ck_s, ck_m, ck_c = best["cyclerkit"]
         line = (f"{kind:8s} {src.stat().st_size / 1e6:6.0f} | {pl_s:8.2f} {pl_m:6.0f} | {pa_s:9.2f} {pa_m:6.0f} | "
-                f"{ck_s:11.2f} {ck_m:6.0f} | {ck_s / pl_s:8.2f} {ck_m / pl_m:8.2f} {ck_s / pa_s:9.2f}")
+                f"{ck_s:11.2f} {ck_m:6.0f} | {ck_s / pl_s:8.2f} {ck_m / pl_m:8.2f} {ck_s / pa_s:9.2f} | "
+                f"{pl_c:8.2f} {ck_c:8.2f} {ck_c / pl_c:7.2f}")
         if have_pyprobe and np.isfinite(best["pyprobe"][0]):
             line += f" | {best['pyprobe'][0]:9.2f} {ck_s / best['pyprobe'][0]:9.2f}"
         print(line, flush=True)
         if not args.keep:
             src.unlink(missing_ok=True)
-    print("targets: t/polars <= 1.3, m/polars <= 1.2")
+    print("targets: t/polars <= 1.3, m/polars <= 1.2 (wall time; the CPU seconds, every thread, are less\n"
+          "disturbed by other work on a shared machine)")
     if not args.keep:
         shutil.rmtree(work, ignore_errors=True)
 

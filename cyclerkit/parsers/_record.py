@@ -14,7 +14,6 @@ from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.compute as pc
 
 from ..errors import ParseError
 from ..schema import COLUMNS, RecordMetadata, frame_from_arrays, step_count_from, table_from_arrays
@@ -70,6 +69,7 @@ def _line_mapper(first_line: int, line_numbers: np.ndarray | None) -> Callable[[
 def as_text(values) -> pa.Array:
     """Arrow string array of *values* (Arrow arrays pass through), trimmed of
     whitespace, tabs and quotes; empty cells become null."""
+    import pyarrow.compute as pc  # here: its import (~0.1 s) is not needed on the fast paths
     if isinstance(values, pa.ChunkedArray):
         arr = values.combine_chunks()
     elif isinstance(values, pa.Array):
@@ -92,6 +92,7 @@ def parse_duration(values) -> np.ndarray:
     fast = hms_seconds(values)
     if fast is not None and not np.isnan(fast).any():
         return fast  # every cell 'H:MM:SS[.f]': no regex needed
+    import pyarrow.compute as pc
     arr = as_text(values)
     arr = pc.replace_substring(arr, ",", ".")
     parts = pc.extract_regex(arr, r"^(?:(?P<d>\d+)\s*d\s*)?(?:(?P<h>\d+):)?(?P<m>\d+):(?P<s>\d+(?:\.\d*)?)$")
@@ -492,6 +493,7 @@ def _datetime_to_unix(sc: SourceColumn, layout: Layout, meta: RecordMetadata, tz
     if raw is None:  # lazily read clock: the whole column is needed after all
         raw = lazy.load()
         valid_mask = raw.is_valid().to_numpy(zero_copy_only=False)
+    import pyarrow.compute as pc
     arr = pc.binary_join_element_wise(prefix, as_text(raw), "") if time_only else as_text(raw)
     naive, fmt = parse_datetime(arr, formats, path=path, column=sc.header)
     if time_only:

@@ -25,7 +25,6 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.compute as pc
 
 from ..schema import RecordMetadata
 from ._arrow import dictionary, to_numpy
@@ -51,6 +50,7 @@ def encode_text(values) -> tuple[np.ndarray, list]:
     if pa.types.is_dictionary(values.type):
         enc = values
     else:
+        import pyarrow.compute as pc  # here: its import (~0.1 s) is not needed for dictionary columns
         enc = pc.dictionary_encode(values)
     codes = to_numpy(enc.indices, fill=-1).astype(np.int64)
     raw = [("" if u is None else str(u)).strip(" \t\r\"'") for u in enc.dictionary.to_pylist()]
