@@ -27,10 +27,8 @@ import pyarrow.csv as pacsv
 from ..errors import ParseError
 from ._fast import read_fast
 from ._layout import Layout
+from ._record import COUNTERS
 from ._source import Body
-
-#: Canonical columns the record keeps as integers (see :func:`~._record.build_record`).
-COUNTERS = ("step_id", "cycle_count", "record_index", "step_count")
 
 NULLS = ["", "N/A", "NA", "nan", "NaN", "NAN", "null", "NULL", "-", "--", "#N/A", "inf", "-inf"]
 

@@ -29,7 +29,7 @@ def string_buffers(arr: pa.Array):
     if arr.type == pa.string_view():
         # 16-byte views: int32 length, then (up to 12 bytes) the cell itself
         views = np.frombuffer(arr.buffers()[1], dtype=np.uint8)[arr.offset * 16:(arr.offset + len(arr)) * 16]
-        lengths = views.reshape(-1, 16)[:, :4].copy().view(np.int32).ravel().astype(np.int64)
+        lengths = views.view(np.int32)[::4].astype(np.int64)  # the first 4 of every 16 bytes
         if len(lengths) and lengths.max() > 12:
             return None
         return 4 + 16 * np.arange(len(arr), dtype=np.int64), lengths, views

@@ -193,9 +193,9 @@ def read_fast(body: Body, sample: bytes, names: list[str], include: list[str], t
     record keeps them as integers, so ``-0`` and ``0`` are the same) are
     parsed as integers where the sample shows integers - polars reads
     integers about twice as fast as decimals - and handed on as the same
-    ``float64`` values (every integer below 2**53 is exact in both, larger
-    ones round alike); a cell that is not an integer makes polars read them
-    as decimals after all."""
+    ``int64`` values the record makes of them (``float64`` with NaN where a
+    cell is empty); a cell that is not an integer makes polars read them as
+    decimals after all."""
     src = body.source
     if (src.in_memory or not body.plain or len(delimiter) != 1 or delimiter in "\r\n\"" or not names
             or src.size - body.offset < FAST_MIN_BYTES):
@@ -261,7 +261,8 @@ def read_fast(body: Body, sample: bytes, names: list[str], include: list[str], t
         s = df.get_column(name).rechunk()
         df = df.drop(name)
         if name in as_int:
-            cols[name] = from_numpy(s.cast(pl.Float64).to_numpy())
+            # integers without a gap stay integers (the record's type for them); gaps are NaN in float64
+            cols[name] = from_numpy(s.to_numpy() if not s.null_count() else s.cast(pl.Float64).to_numpy())
         elif schema[name] == pl.Float64:
             values = s.to_numpy()
             if np.isinf(values).any():

@@ -26,6 +26,8 @@ from ._sign import apply_sign, encode_text, step_type_from_states
 
 #: Canonical targets whose values are plain numbers converted by quantity.
 _NUMERIC_KINDS = {"float", "int"}
+#: Canonical counters: the record holds them as int64.
+COUNTERS = ("step_id", "cycle_count", "record_index", "step_count")
 
 
 class LazyText:
@@ -251,8 +253,11 @@ def build_record(cols: dict[str, SourceColumn], layout: Layout, meta: RecordMeta
     for target, sc in cols.items():
         if target.startswith("_") or sc.spec.kind not in _NUMERIC_KINDS:
             continue
-        v = np.asarray(sc.values, dtype="float64")
         q = sc.spec.quantity
+        # a counter read as integers (the fast path) stays integer: its int64 copy below is then not needed
+        keep_int = (q is None and target in COUNTERS and isinstance(sc.values, np.ndarray)
+                    and sc.values.dtype.kind == "i")
+        v = sc.values if keep_int else np.asarray(sc.values, dtype="float64")
         if q == "temperature":
             unit = sc.unit or sc.spec.unit or "degC"
             conv = _units.to_celsius(v, unit)
@@ -351,8 +356,11 @@ def build_record(cols: dict[str, SourceColumn], layout: Layout, meta: RecordMeta
 
     arrays = {k: v for k, v in out.items() if not k.startswith("_")}
     out.clear()  # a counter's float array is freed once its integer copy is made
-    for c in ("step_id", "cycle_count", "record_index", "step_count"):
+    for c in COUNTERS:
         if c in arrays:
+            if isinstance(arrays[c], np.ndarray) and arrays[c].dtype.kind == "i":
+                arrays[c] = arrays[c].astype("int64", copy=False)
+                continue
             v = np.asarray(arrays[c], dtype="float64")
             if len(v) and np.isnan(v).all():
                 # an empty counter column is not a column of zeros

@@ -176,7 +176,8 @@ def _numbers(arr) -> "np.ndarray":
     nulls (the chunks are joined first); nulls become NaN in a copy."""
     import numpy as np
     arr = single(arr)
-    if pa.types.is_floating(arr.type):
+    if pa.types.is_floating(arr.type) or (pa.types.is_integer(arr.type) and not arr.null_count):
+        # (integers: the counters of the fast path, kept as integers)
         # through the buffers: pyarrow's own to_numpy() imports pandas (0.3 s)
         return to_numpy(arr)
     values = arr.to_numpy(zero_copy_only=False)
