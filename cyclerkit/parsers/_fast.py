@@ -11,15 +11,25 @@ read by the safe path:
 * no quotes in the data, a ``.`` decimal point, UTF-8 (ASCII) text, the
   body is the file's own bytes (not transcoded or filtered);
 * every carriage return in the body ends a line (``\\r\\n``);
-* every row has the header's field count: polars refuses a row with *more*
-  fields than the schema, and a row with fewer has a null in the last
-  column - so a last column without nulls proves it, and otherwise the
-  delimiters are counted (field count x rows);
+* every row has the header's field count: a row with fewer has a null in
+  the last column, so a last column without nulls shows that none is short,
+  and then the delimiter count (field count x rows) that none is long
+  (polars does not refuse a long row when it reads only some columns);
+  otherwise the delimiters are counted line by line;
 * polars raises on anything it cannot parse (a bad number, a byte that is
-  not UTF-8): the safe path then reads the file and reports it.
+  not UTF-8): the safe path then reads the file and reports it;
+* the last column is read to prove that no row is short: where it is an
+  unmapped text column (Maccor's ``DPt Time``), building its millions of
+  strings costs more than polars' faster parse saves, and pyarrow reads.
+
+Step, cycle and record counters are parsed as integers (about twice as fast
+as decimals) where the sample shows integers, and stay ``int64``: the record
+holds them so (``-0`` and ``0`` alike); a cell that is not an integer makes
+polars read them as decimals after all.
 
 Numbers are parsed to the same doubles as pyarrow's (both round correctly;
-``tests/test_parsers_fast.py`` compares the two readers value by value).
+``benchmarks/parse_identity.py --fast`` compares the two readers bit for bit
+on the real files and on damaged ones).
 """
 from __future__ import annotations
 
@@ -200,20 +210,24 @@ def read_fast(body: Body, sample: bytes, names: list[str], include: list[str], t
     if (src.in_memory or not body.plain or len(delimiter) != 1 or delimiter in "\r\n\"" or not names
             or src.size - body.offset < FAST_MIN_BYTES):
         return None
+    nf = len(names)
+    canary = names[-1]
+    if canary not in types:
+        # the last column shows that no row is short: read as a number where it holds numbers; an
+        # unmapped text column (Maccor's DPt Time) would cost polars more strings than its faster parse
+        # saves: pyarrow's reader then reads the body
+        first = [ln.rstrip(b"\r").split(delimiter.encode()) for ln in sample.split(b"\n")[:50] if ln.strip()]
+        cells = [f[-1].decode("utf-8", "replace") for f in first[:-1] if len(f) == nf]
+        if not (cells and all(_float_like(c) for c in cells)):
+            return None
     pl = _polars()
     if pl is None:
         return None
     pre = src.read(0, body.offset)
     if body.offset and not pre.endswith(b"\n"):
         return None  # a byte-order mark before the first data row of a header-less file
-    nf = len(names)
-    canary = names[-1]
     schema = {name: pl.Float64 if types.get(name) == pa.float64() else pl.String for name in names}
-    if canary not in types:
-        # the last column shows that no row is short: read it as a number where it holds numbers
-        first = [ln.rstrip(b"\r").split(delimiter.encode()) for ln in sample.split(b"\n")[:50] if ln.strip()]
-        cells = [f[-1].decode("utf-8", "replace") for f in first[:-1] if len(f) == nf]
-        schema[canary] = pl.Float64 if cells and all(_float_like(c) for c in cells) else pl.String
+    schema[canary] = schema[canary] if canary in types else pl.Float64
     wanted = list(dict.fromkeys(include + [canary]))
     rows = [ln.rstrip(b"\r").split(delimiter.encode()) for ln in sample.split(b"\n")[:50] if ln.strip()][:-1]
     as_int = {name for name in counters if schema.get(name) == pl.Float64 and rows and all(
