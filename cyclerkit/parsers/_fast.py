@@ -11,15 +11,25 @@ read by the safe path:
 * no quotes in the data, a ``.`` decimal point, UTF-8 (ASCII) text, the
   body is the file's own bytes (not transcoded or filtered);
 * every carriage return in the body ends a line (``\\r\\n``);
-* every row has the header's field count: polars refuses a row with *more*
-  fields than the schema, and a row with fewer has a null in the last
-  column - so a last column without nulls proves it, and otherwise the
-  delimiters are counted (field count x rows);
+* every row has the header's field count: a row with fewer has a null in
+  the last column, so a last column without nulls shows that none is short,
+  and then the delimiter count (field count x rows) that none is long
+  (polars does not refuse a long row when it reads only some columns);
+  otherwise the delimiters are counted line by line;
 * polars raises on anything it cannot parse (a bad number, a byte that is
-  not UTF-8): the safe path then reads the file and reports it.
+  not UTF-8): the safe path then reads the file and reports it;
+* the last column is read to prove that no row is short: where it is an
+  unmapped text column (Maccor's ``DPt Time``), building its millions of
+  strings costs more than polars' faster parse saves, and pyarrow reads.
+
+Step, cycle and record counters are parsed as integers (about twice as fast
+as decimals) where the sample shows integers, and stay ``int64``: the record
+holds them so (``-0`` and ``0`` alike); a cell that is not an integer makes
+polars read them as decimals after all.
 
 Numbers are parsed to the same doubles as pyarrow's (both round correctly;
-``tests/test_parsers_fast.py`` compares the two readers value by value).
+``benchmarks/parse_identity.py --fast`` compares the two readers bit for bit
+on the real files and on damaged ones).
 """
 from __future__ import annotations
 
@@ -164,9 +174,20 @@ def _dictionary(pl, s, null_words: list[str], max_labels: int = 4096) -> pa.Dict
     return dictionary_codes(codes.to_arrow(), labels)
 
 
+def _int_like(text: str) -> bool:
+    return text.isascii() and (text[1:] if text[:1] == "-" else text).isdigit()
+
+
+def _polars_read(pl, src, pre: bytes, schema: dict, names: list[str], wanted: list[str], delimiter: str):
+    """polars' read of the *wanted* columns; raises where polars cannot parse a cell."""
+    return pl.read_csv(src.path, has_header=False, skip_lines=pre.count(b"\n"), schema=schema,
+                       columns=[names.index(c) for c in wanted], separator=delimiter, quote_char=None,
+                       encoding="utf8", raise_if_empty=False)
+
+
 def read_fast(body: Body, sample: bytes, names: list[str], include: list[str], types: dict, delimiter: str,
-              nulls: list[str], encoded: frozenset = frozenset(), views: frozenset = frozenset()
-              ) -> pa.Table | None:
+              nulls: list[str], encoded: frozenset = frozenset(), views: frozenset = frozenset(),
+              counters: frozenset = frozenset()) -> pa.Table | None:
     """The *include* columns of *body* as pyarrow's reader would give them
     (``float64`` and ``string`` columns named as in *names*), or None where
     polars cannot be shown to give the same (the caller reads the body
@@ -176,26 +197,41 @@ def read_fast(body: Body, sample: bytes, names: list[str], include: list[str], t
     words) come dictionary-encoded, as ``pyarrow.compute.dictionary_encode``
     would encode them: labels in the order of their first row.  Text
     columns named in *views* (durations, read by
-    :func:`~._durations.hms_seconds`) come as polars' own string views."""
+    :func:`~._durations.hms_seconds`) come as polars' own string views.
+
+    Number columns named in *counters* (step, cycle and record counters: the
+    record keeps them as integers, so ``-0`` and ``0`` are the same) are
+    parsed as integers where the sample shows integers - polars reads
+    integers about twice as fast as decimals - and handed on as the same
+    ``int64`` values the record makes of them (``float64`` with NaN where a
+    cell is empty); a cell that is not an integer makes polars read them as
+    decimals after all."""
     src = body.source
     if (src.in_memory or not body.plain or len(delimiter) != 1 or delimiter in "\r\n\"" or not names
             or src.size - body.offset < FAST_MIN_BYTES):
         return None
+    nf = len(names)
+    canary = names[-1]
+    if canary not in types:
+        # the last column shows that no row is short: read as a number where it holds numbers; an
+        # unmapped text column (Maccor's DPt Time) would cost polars more strings than its faster parse
+        # saves: pyarrow's reader then reads the body
+        first = [ln.rstrip(b"\r").split(delimiter.encode()) for ln in sample.split(b"\n")[:50] if ln.strip()]
+        cells = [f[-1].decode("utf-8", "replace") for f in first[:-1] if len(f) == nf]
+        if not (cells and all(_float_like(c) for c in cells)):
+            return None
     pl = _polars()
     if pl is None:
         return None
     pre = src.read(0, body.offset)
     if body.offset and not pre.endswith(b"\n"):
         return None  # a byte-order mark before the first data row of a header-less file
-    nf = len(names)
-    canary = names[-1]
     schema = {name: pl.Float64 if types.get(name) == pa.float64() else pl.String for name in names}
-    if canary not in types:
-        # the last column shows that no row is short: read it as a number where it holds numbers
-        first = [ln.rstrip(b"\r").split(delimiter.encode()) for ln in sample.split(b"\n")[:50] if ln.strip()]
-        cells = [f[-1].decode("utf-8", "replace") for f in first[:-1] if len(f) == nf]
-        schema[canary] = pl.Float64 if cells and all(_float_like(c) for c in cells) else pl.String
+    schema[canary] = schema[canary] if canary in types else pl.Float64
     wanted = list(dict.fromkeys(include + [canary]))
+    rows = [ln.rstrip(b"\r").split(delimiter.encode()) for ln in sample.split(b"\n")[:50] if ln.strip()][:-1]
+    as_int = {name for name in counters if schema.get(name) == pl.Float64 and rows and all(
+        len(f) == nf and _int_like(f[names.index(name)].decode("latin-1").strip()) for f in rows)}
     scan = _Scan(src.path, body.offset, ord(delimiter))
     worker = threading.Thread(target=scan.run, name="cyclerkit-scan", daemon=True)
     worker.start()
@@ -204,9 +240,13 @@ def read_fast(body: Body, sample: bytes, names: list[str], include: list[str], t
         # number column then fails on a null word (the safe path reads it) except for nan/NaN (NaN
         # either way) and inf/-inf (pyarrow makes them null = NaN: refused below); in text columns
         # the null words are made null afterwards
-        df = pl.read_csv(src.path, has_header=False, skip_lines=pre.count(b"\n"), schema=schema,
-                         columns=[names.index(c) for c in wanted], separator=delimiter, quote_char=None,
-                         encoding="utf8", raise_if_empty=False)
+        try:
+            df = _polars_read(pl, src, pre, {**schema, **{c: pl.Int64 for c in as_int}}, names, wanted, delimiter)
+        except Exception:  # noqa: BLE001 - a counter cell that is not an integer (or damage): as decimals
+            if not as_int:
+                raise
+            as_int = set()
+            df = _polars_read(pl, src, pre, schema, names, wanted, delimiter)
     except Exception:  # noqa: BLE001 - any refusal (a bad number, bad UTF-8): the safe path decides
         return None
     finally:
@@ -234,7 +274,10 @@ def read_fast(body: Body, sample: bytes, names: list[str], include: list[str], t
         # the joined array): the frame is never held twice
         s = df.get_column(name).rechunk()
         df = df.drop(name)
-        if schema[name] == pl.Float64:
+        if name in as_int:
+            # integers without a gap stay integers (the record's type for them); gaps are NaN in float64
+            cols[name] = from_numpy(s.to_numpy() if not s.null_count() else s.cast(pl.Float64).to_numpy())
+        elif schema[name] == pl.Float64:
             values = s.to_numpy()
             if np.isinf(values).any():
                 return None  # 'inf' is null (NaN) for pyarrow, 'Inf' infinite: polars cannot tell them apart

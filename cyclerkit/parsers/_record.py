@@ -14,7 +14,6 @@ from zoneinfo import ZoneInfo, ZoneInfoNotFoundError
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.compute as pc
 
 from ..errors import ParseError
 from ..schema import COLUMNS, RecordMetadata, frame_from_arrays, step_count_from, table_from_arrays
@@ -27,6 +26,8 @@ from ._sign import apply_sign, encode_text, step_type_from_states
 
 #: Canonical targets whose values are plain numbers converted by quantity.
 _NUMERIC_KINDS = {"float", "int"}
+#: Canonical counters: the record holds them as int64.
+COUNTERS = ("step_id", "cycle_count", "record_index", "step_count")
 
 
 class LazyText:
@@ -70,6 +71,7 @@ def _line_mapper(first_line: int, line_numbers: np.ndarray | None) -> Callable[[
 def as_text(values) -> pa.Array:
     """Arrow string array of *values* (Arrow arrays pass through), trimmed of
     whitespace, tabs and quotes; empty cells become null."""
+    import pyarrow.compute as pc  # here: its import (~0.1 s) is not needed on the fast paths
     if isinstance(values, pa.ChunkedArray):
         arr = values.combine_chunks()
     elif isinstance(values, pa.Array):
@@ -92,6 +94,7 @@ def parse_duration(values) -> np.ndarray:
     fast = hms_seconds(values)
     if fast is not None and not np.isnan(fast).any():
         return fast  # every cell 'H:MM:SS[.f]': no regex needed
+    import pyarrow.compute as pc
     arr = as_text(values)
     arr = pc.replace_substring(arr, ",", ".")
     parts = pc.extract_regex(arr, r"^(?:(?P<d>\d+)\s*d\s*)?(?:(?P<h>\d+):)?(?P<m>\d+):(?P<s>\d+(?:\.\d*)?)$")
@@ -250,8 +253,11 @@ def build_record(cols: dict[str, SourceColumn], layout: Layout, meta: RecordMeta
     for target, sc in cols.items():
         if target.startswith("_") or sc.spec.kind not in _NUMERIC_KINDS:
             continue
-        v = np.asarray(sc.values, dtype="float64")
         q = sc.spec.quantity
+        # a counter read as integers (the fast path) stays integer: its int64 copy below is then not needed
+        keep_int = (q is None and target in COUNTERS and isinstance(sc.values, np.ndarray)
+                    and sc.values.dtype.kind == "i")
+        v = sc.values if keep_int else np.asarray(sc.values, dtype="float64")
         if q == "temperature":
             unit = sc.unit or sc.spec.unit or "degC"
             conv = _units.to_celsius(v, unit)
@@ -350,8 +356,11 @@ def build_record(cols: dict[str, SourceColumn], layout: Layout, meta: RecordMeta
 
     arrays = {k: v for k, v in out.items() if not k.startswith("_")}
     out.clear()  # a counter's float array is freed once its integer copy is made
-    for c in ("step_id", "cycle_count", "record_index", "step_count"):
+    for c in COUNTERS:
         if c in arrays:
+            if isinstance(arrays[c], np.ndarray) and arrays[c].dtype.kind == "i":
+                arrays[c] = arrays[c].astype("int64", copy=False)
+                continue
             v = np.asarray(arrays[c], dtype="float64")
             if len(v) and np.isnan(v).all():
                 # an empty counter column is not a column of zeros
@@ -492,6 +501,7 @@ def _datetime_to_unix(sc: SourceColumn, layout: Layout, meta: RecordMetadata, tz
     if raw is None:  # lazily read clock: the whole column is needed after all
         raw = lazy.load()
         valid_mask = raw.is_valid().to_numpy(zero_copy_only=False)
+    import pyarrow.compute as pc
     arr = pc.binary_join_element_wise(prefix, as_text(raw), "") if time_only else as_text(raw)
     naive, fmt = parse_datetime(arr, formats, path=path, column=sc.header)
     if time_only:

@@ -25,7 +25,6 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.compute as pc
 
 from ..schema import RecordMetadata
 from ._arrow import dictionary, to_numpy
@@ -51,6 +50,7 @@ def encode_text(values) -> tuple[np.ndarray, list]:
     if pa.types.is_dictionary(values.type):
         enc = values
     else:
+        import pyarrow.compute as pc  # here: its import (~0.1 s) is not needed for dictionary columns
         enc = pc.dictionary_encode(values)
     codes = to_numpy(enc.indices, fill=-1).astype(np.int64)
     raw = [("" if u is None else str(u)).strip(" \t\r\"'") for u in enc.dictionary.to_pylist()]
@@ -83,7 +83,7 @@ def step_type_from_states(code: np.ndarray) -> pa.DictionaryArray:
     """Canonical step types (``CHG``, ``DCH``, ``REST``, ``OTHER``) of the state codes."""
     idx = np.where(code == 1.0, 0, np.where(code == -1.0, 1, np.where(code == 0.0, 2, 3)))
     cats = np.array(["CHG", "DCH", "REST", "OTHER"], dtype=object)
-    used = np.unique(idx)
+    used = np.flatnonzero(np.bincount(idx, minlength=4))  # np.unique's values, without sorting every row
     remap = np.full(4, -1)
     remap[used] = np.arange(len(used))
     return dictionary(remap[idx], list(cats[used]))
@@ -167,7 +167,9 @@ def voltage_response(voltage_V: np.ndarray, current_A: np.ndarray) -> SignEviden
     noise = float(np.median(dv_all[steady])) if steady.any() else 0.0
     # 5x the typical sample-to-sample change of steady stretches: noise alone
     # crosses it on fewer than 1 in 1000 edges
-    vthr = max(5.0 * noise, 1e-4 * max(float(np.median(np.abs(v))), 1e-9))
+    vthr = 5.0 * noise
+    if 1e-4 * max(float(np.max(np.abs(v))), 1e-9) > vthr:  # else the median below cannot win (it is <= the max)
+        vthr = max(vthr, 1e-4 * max(float(np.median(np.abs(v))), 1e-9))
     k = np.flatnonzero(np.abs(di) > thr) + 1  # the current changed between k-1 and k
     if k.size:
         nxt = np.minimum(k + 1, n - 1)
