@@ -275,7 +275,8 @@ def fit_pulse_set(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarr
                   tau_prior_s: np.ndarray | None = None, tau_prior_sigma: float = float(np.log(3.0)),
                   prior_noise_V: float | None = None, tau_fixed_s: list[float | None] | None = None,
                   r_fixed_ohm: list[float | None] | None = None, r0_fixed_ohm: float | None = None,
-                  exclude_spans: list[tuple[int, int]] | None = None, cache: dict | None = None) -> PulseSetFit:
+                  exclude_spans: list[tuple[int, int]] | None = None, cache: dict | None = None,
+                  analytic_jac: bool = True) -> PulseSetFit:
     """Fit R0 and *n_rc* RC pairs to a whole pulse set (see the module docstring).
 
     Parameters
@@ -320,6 +321,9 @@ def fit_pulse_set(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarr
     cache : dict, optional
         Keeps the set's prepared samples between calls on the same set (different pair
         counts, held values): pass the same dict each time.
+    analytic_jac : bool
+        The exact variable-projection Jacobian in ``log tau`` (default); False: scipy's
+        finite differences (slower; kept to check the analytic one against).
     """
     if n_rc not in (1, 2, 3):
         raise DataError(f"n_rc must be 1, 2 or 3, got {n_rc!r}")
@@ -413,9 +417,11 @@ def fit_pulse_set(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarr
                 coef[act] = np.linalg.solve(Ga + 1e-12 * np.eye(act.sum()), g[act] / sc[act]) / sc[act]
             except np.linalg.LinAlgError:
                 break
-        coef = np.where((lb == 0) & (coef < 0), 0.0, coef)
+        # (columns still negative when the passes ran out are clamped too, and leave the active set)
+        act &= ~((lb == 0) & (coef < 0))
+        coef = np.where(act, coef, 0.0)
         rss = float(y @ y) - 2 * float(coef @ g) + float(coef @ G @ coef)
-        return coef, rss, A, y
+        return coef, rss, A, y, act
 
     u_ref = np.log(np.sort(np.asarray(tau_prior_s, float))) if tau_prior_s is not None else None
     w_prior = (prior_noise_V or noise_V) / tau_prior_sigma
@@ -435,10 +441,50 @@ def fit_pulse_set(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarr
         return cache[key]
 
     def resid(u):
-        tau, coef, _, A, y = evaluate(u)
+        tau, coef, _, A, y, _ = evaluate(u)
         out = np.concatenate((A @ coef - y, P @ coef))
         if u_ref is not None and u_ref.size == n_rc:
             out = np.concatenate((out, w_prior * (np.log(np.sort(tau)) - u_ref)))
+        return out
+
+    col_r = {k: nf + j for j, k in enumerate(free_r)}
+
+    def jac(u):
+        # the exact variable-projection Jacobian (Golub & Pereyra 1973): with c(u) the
+        # solution of the normal equations G_a c_a = A_a' y on the active (non-clamped)
+        # columns, dr/du_k = v_k + A_a dc_a, with v_k = r_k d phi_k / d u_k the model's
+        # derivative at fixed c and G_a dc_a = -(A_a' v_k + e_k (d phi_k / d u_k)' r);
+        # one tau derivative per free pair instead of a finite-difference solve
+        tau, coef, _, A, y, act = evaluate(u)
+        r_dat = A @ coef - y
+        aa = np.flatnonzero(act)
+        Aa, Pa = A[:, aa], P[:, aa]
+        Ga = Aa.T @ Aa + Pa.T @ Pa
+        sc = np.maximum(np.sqrt(np.diag(Ga)), 1e-300)
+        pos = {int(j): n for n, j in enumerate(aa)}
+        n_pr = n_rc if u_ref is not None and u_ref.size == n_rc else 0
+        out = np.zeros((r_dat.size + P.shape[0] + n_pr, len(free_t)))
+        V = np.zeros((r_dat.size, len(free_t)))
+        rhs = np.zeros((aa.size, len(free_t)))
+        for p_, k in enumerate(free_t):
+            dphi = tau[k] * _rc_basis_dtau(lag, d_i, tau[k])
+            j = col_r.get(k)
+            rk = float(coef[j]) if j is not None else float(rfix[k])
+            V[:, p_] = rk * dphi
+            if j is not None and j in pos:
+                rhs[pos[j], p_] = float(dphi @ r_dat)
+        rhs += Aa.T @ V
+        try:
+            dca = -np.linalg.solve(Ga / np.outer(sc, sc) + 1e-12 * np.eye(aa.size), rhs / sc[:, None]) / sc[:, None]
+        except np.linalg.LinAlgError:
+            dca = -np.linalg.lstsq(Ga, rhs, rcond=None)[0]
+        out[:r_dat.size] = V + Aa @ dca
+        out[r_dat.size:r_dat.size + P.shape[0]] = Pa @ dca
+        if n_pr:
+            fpos = {k: p_ for p_, k in enumerate(free_t)}
+            for row, k in enumerate(np.argsort(tau)):
+                if int(k) in fpos:
+                    out[r_dat.size + P.shape[0] + row, fpos[int(k)]] = w_prior
         return out
 
     ulo, uhi = np.log(lo), np.log(hi)
@@ -455,12 +501,12 @@ def fit_pulse_set(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarr
         best = min(cands, key=lambda tt: (lambda tau: solve(tau, False)[1] + prior_cost(tau))(full_tau(np.log(tt))))
         sol = least_squares(resid, np.clip(np.log(best), ulo + 1e-6, uhi - 1e-6),
                             bounds=(np.full(len(free_t), ulo), np.full(len(free_t), uhi)), method="trf",
-                            x_scale=1.0, max_nfev=100 * len(free_t))
+                            x_scale=1.0, max_nfev=100 * len(free_t), jac=jac if analytic_jac else "2-point")
         u_opt, success = sol.x, bool(sol.success)
     else:
         u_opt = np.zeros(0)
     tau_u = full_tau(u_opt)
-    coef, _, _, y = solve(tau_u)
+    coef, _, _, y, _ = solve(tau_u)
     r_u = np.array([np.nan if rk is None else float(rk) for rk in rfix])
     r_u[free_r] = coef[nf:]
     r0 = float(coef[0]) + (float(r0_fixed_ohm) if r0_fixed_ohm is not None else 0.0)
