@@ -27,6 +27,11 @@ from .rc_relaxation import fit_relaxation
 from .rc_result import BOUND_TOL, RCFit, RelaxationFit, log_decimate
 from .rc_windows import _LOAD, analysable_rests, relaxation_window
 
+#: Levenberg-Marquardt evaluations allowed to a fit that serves only the BIC comparison (a pair
+#: count other than the reported one): a third pair on two-pair data wanders for ~300 along a flat
+#: valley and is then reported as not converged; those that converge need < 80.
+COMPARE_MAX_NFEV = 200
+
 __all__ = ["fit_all", "fit_all_detailed", "fast_pair_fits", "fit_relaxation", "fit_pulse_rest", "RelaxationFit",
            "RCFit", "relaxation_window", "analysable_rests", "piecewise_current", "log_decimate", "BOUND_TOL"]
 
@@ -158,7 +163,8 @@ def fit_all_detailed(df: pd.DataFrame, steps: pd.DataFrame, soc: np.ndarray, *, 
                         f = fit_relaxation(w["time_s"], w["voltage_V"], current_A=w["current_A"],
                                            pulse_duration_s=w["pulse_duration_s"], n_rc=n, dt_s=w["dt_s"],
                                            warm_start=ws, t_edge_s=w["t_edge_s"], max_points=max_points,
-                                           tau_max_fraction=tau_max_fraction)
+                                           tau_max_fraction=tau_max_fraction,
+                                           max_nfev=None if n == n_rc else COMPARE_MAX_NFEV)
                     else:
                         a_l = int(steps["start_row"].iloc[k - 1])
                         prev_rest_start = int(steps["start_row"].iloc[k - 2]) if k >= 2 else a_l

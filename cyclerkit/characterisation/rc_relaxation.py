@@ -151,7 +151,7 @@ def _vp_refine(t: np.ndarray, v: np.ndarray, tau0: np.ndarray, tau_min: float, t
 def fit_relaxation(time_s: np.ndarray, voltage_V: np.ndarray, *, current_A: float, pulse_duration_s: float,
                    n_rc: int = 2, dt_s: float | None = None, warm_start: RelaxationFit | dict | None = None,
                    t_edge_s: float | None = None, max_points: int = 1000, tau_min_samples: float = 3.0,
-                   tau_max_fraction: float = 1.0 / 3.0) -> RelaxationFit:
+                   tau_max_fraction: float = 1.0 / 3.0, max_nfev: int | None = None) -> RelaxationFit:
     """Fit ``n_rc`` RC pairs to the voltage relaxation after a pulse.
 
     Parameters
@@ -176,6 +176,10 @@ def fit_relaxation(time_s: np.ndarray, voltage_V: np.ndarray, *, current_A: floa
         Largest number of (log-spaced) samples used in the non-linear fit.
     tau_min_samples, tau_max_fraction : float
         Bounds ``tau_min_samples * dt <= tau <= tau_max_fraction * rest``.
+    max_nfev : int, optional
+        Cap on the Levenberg-Marquardt evaluations (default lmfit's, ``2000 (n + 1)``): a fit
+        that only serves a model comparison need not wander along a flat (degenerate) valley;
+        one stopped there is reported as not converged.
 
     Returns
     -------
@@ -266,7 +270,8 @@ def fit_relaxation(time_s: np.ndarray, voltage_V: np.ndarray, *, current_A: floa
             out[:, 2 + 2 * k] = current_A * rk * e * (g * t - eg * pulse_duration_s) / tk ** 2
         return out
 
-    res = lmfit.minimize(resid, params, method="leastsq", nan_policy="omit", Dfun=jac, **_LEASTSQ_OPTS)
+    res = lmfit.minimize(resid, params, method="leastsq", nan_policy="omit", Dfun=jac, max_nfev=max_nfev,
+                         **_LEASTSQ_OPTS)
     pv = res.params.valuesdict()
     r = np.array([pv[f"r{k + 1}"] for k in range(n_rc)])
     tau = np.array([pv[f"tau{k + 1}"] for k in range(n_rc)])
