@@ -386,8 +386,19 @@ def fit_pulse_set(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarr
     held_r = any(rk is not None for rk in rfix)
     Fy0 = F.T @ y0
 
+    # the RC columns by time constant: the start grid combines the same few taus many times
+    phi_memo: dict[float, np.ndarray] = {}
+
+    def basis(tk: float) -> np.ndarray:
+        tk = float(tk)
+        if tk not in phi_memo:
+            if len(phi_memo) > 64:
+                phi_memo.clear()
+            phi_memo[tk] = rc_basis(te, t_ch, d_i, tk, lag)
+        return phi_memo[tk]
+
     def solve(tau, with_a: bool = True):
-        phi = [rc_basis(te, t_ch, d_i, tk, lag) for tk in tau]
+        phi = [basis(tk) for tk in tau]
         y = y0 - sum((rfix[k] * phi[k] for k in range(n_rc) if rfix[k] is not None), np.zeros(y0.size))
         Phi = np.column_stack([phi[k] for k in free_r]) if free_r else np.zeros((y.size, 0))
         # normal equations, the fixed columns' Gram matrix precomputed (prior rows touch them only)
