@@ -65,9 +65,12 @@ def build_table(test: TestAnalysis, grid: np.ndarray, n_rc: int, *,
     DataFrame
         One row per grid point; columns described in docs/parameters.md.
     """
-    # the first pass only gives the R0 / RC by SOC for the loaded-curve over-potential
+    # the first pass only gives the R0 / RC by SOC for the loaded-curve over-potential (no OCV
+    # columns: they do not enter R0 / RC); its flags are dropped, the second pass raises them again
+    n_flags = len(test.flags)
     first = _table_pass(test, grid, n_rc, max_extrapolation=max_extrapolation, threshold=threshold,
-                        model_tab=None, bandwidth=False)
+                        model_tab=None, bandwidth=False, ocv=False)
+    del test.flags[n_flags:]
     keep = ["soc", "r0_ohm"] + [c for k in range(1, n_rc + 1) for c in (f"r{k}_ohm", f"tau{k}_s")]
     out = _table_pass(test, grid, n_rc, max_extrapolation=max_extrapolation, threshold=threshold,
                       model_tab=first[keep])
@@ -76,11 +79,11 @@ def build_table(test: TestAnalysis, grid: np.ndarray, n_rc: int, *,
 
 
 def _table_pass(test: TestAnalysis, grid: np.ndarray, n_rc: int, *, max_extrapolation: float, threshold: float,
-                model_tab: pd.DataFrame | None, bandwidth: bool = True) -> pd.DataFrame:
+                model_tab: pd.DataFrame | None, bandwidth: bool = True, ocv: bool = True) -> pd.DataFrame:
     """One pass of :func:`build_table`; *model_tab* (R0 / RC by SOC) gives the loaded-curve
-    over-potential; *bandwidth* False leaves the bandwidth columns out."""
+    over-potential; *bandwidth* / *ocv* False leave the bandwidth / OCV columns out."""
     out = pd.DataFrame({"soc": grid})
-    extrapolated = _ocv_columns(out, test, grid, max_extrapolation, model_tab)
+    extrapolated = _ocv_columns(out, test, grid, max_extrapolation, model_tab) if ocv else np.zeros(grid.size, bool)
     rc = pd.DataFrame({"soc": grid})
     ext_rc = rc_pair_columns(rc, test, grid, n_rc, max_extrapolation)
     extrapolated |= _r0_columns(out, test, grid, max_extrapolation)
