@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from cyclerkit.characterisation import rc_pulse_set as rps
+from cyclerkit.characterisation import rc_superpose
 from cyclerkit.characterisation.rc_superpose import DIRECT_MAX_CHANGES, ChangeSuperposition
 from cyclerkit.characterisation.segment import _group_median
 
@@ -57,7 +58,7 @@ def _staircase_set(r0=0.02, r=(0.01, 0.015), tau=(12.0, 300.0)):
 def test_pulse_set_fit_with_many_changes_by_either_path(monkeypatch):
     t, i, v, ocv = _staircase_set()
     fast = rps.fit_pulse_set(t, i, v, ocv, n_rc=2, n_grid=6)
-    monkeypatch.setattr(rps, "DIRECT_MAX_CHANGES", 10 ** 6)
+    monkeypatch.setattr(rc_superpose, "DIRECT_MAX_CHANGES", 10 ** 6)
     direct = rps.fit_pulse_set(t, i, v, ocv, n_rc=2, n_grid=6)
     for f in (fast, direct):
         assert f.tau_s == pytest.approx([12.0, 300.0], rel=0.03)

@@ -41,11 +41,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-import pandas as pd
-from scipy.optimize import least_squares, nnls
+from scipy.optimize import least_squares
 
 from ..errors import DataError
-from .rc_superpose import DIRECT_MAX_CHANGES, ChangeSuperposition
+from .rc_superpose import _lags, _rc_basis_dtau, change_lag, rc_basis  # noqa: F401 (re-exported)
 
 #: Relative standard error above which a fitted time constant / resistance is not identified.
 MAX_REL_SE_TAU = 0.3
@@ -101,39 +100,6 @@ def _changes(time_s: np.ndarray, c: np.ndarray, tol_A: float):
     if not idx.size:
         return np.zeros(0), np.zeros(0)
     return time_s[idx].astype(float), d[idx]
-
-
-def rc_basis(t_eval: np.ndarray, t_change: np.ndarray, d_current: np.ndarray, tau_s: float,
-             lag: np.ndarray | None = None) -> np.ndarray:
-    """``sum_j dI_j (1 - exp(-(t - t_j) / tau)) [t > t_j]``: the RC voltage per ohm (V/ohm).
-
-    *lag* is ``max(t - t_j, 0)`` (:func:`change_lag`), precomputed for repeated calls, or for
-    many changes their :class:`.rc_superpose.ChangeSuperposition` (:func:`_lags`)."""
-    if isinstance(lag, ChangeSuperposition):
-        return lag.value(tau_s)
-    if lag is None:
-        lag = change_lag(t_eval, t_change)
-    return (-np.expm1(-lag / tau_s)) @ d_current
-
-
-def change_lag(t_eval: np.ndarray, t_change: np.ndarray) -> np.ndarray:
-    """Time since each current change, 0 before it (s), shape (len(t_eval), len(t_change))."""
-    return np.maximum(t_eval[:, None] - t_change[None, :], 0.0)
-
-
-def _lags(t_eval: np.ndarray, t_change: np.ndarray, d_current: np.ndarray):
-    """:func:`change_lag` for a few current changes; for many (a CV decay, a dynamic profile)
-    the recursion of :mod:`.rc_superpose`, which needs no (samples x changes) matrix."""
-    if t_change.size <= DIRECT_MAX_CHANGES:
-        return change_lag(t_eval, t_change)
-    return ChangeSuperposition(t_eval, t_change, d_current)
-
-
-def _rc_basis_dtau(lag: np.ndarray, d_current: np.ndarray, tau_s: float) -> np.ndarray:
-    """d rc_basis / d tau (per ohm)."""
-    if isinstance(lag, ChangeSuperposition):
-        return lag.dtau(tau_s)
-    return (-lag / tau_s ** 2 * np.exp(-lag / tau_s)) @ d_current
 
 
 @dataclass

@@ -1,6 +1,6 @@
 """The RC step-response superposition of :mod:`.rc_pulse_set`, by recursion over the current changes.
 
-The voltage of one RC pair per ohm after current changes ``dI_j`` at times ``t_j`` is::
+The voltage of one RC pair per ohm (:func:`rc_basis`, the basis of every pulse-set fit) after current changes ``dI_j`` at times ``t_j`` is::
 
     b(t) = sum_{t_j < t} dI_j (1 - exp(-(t - t_j) / tau))
 
@@ -72,3 +72,36 @@ class ChangeSuperposition:
         s, w = self._decayed(tau, True)
         out = -np.exp(-self.since / tau) * (w[self.mm] + self.since * s[self.mm]) / tau ** 2
         return np.where(self.after, out, 0.0)
+
+
+def rc_basis(t_eval: np.ndarray, t_change: np.ndarray, d_current: np.ndarray, tau_s: float,
+             lag: np.ndarray | None = None) -> np.ndarray:
+    """``sum_j dI_j (1 - exp(-(t - t_j) / tau)) [t > t_j]``: the RC voltage per ohm (V/ohm).
+
+    *lag* is ``max(t - t_j, 0)`` (:func:`change_lag`), precomputed for repeated calls, or for
+    many changes their :class:`.rc_superpose.ChangeSuperposition` (:func:`_lags`)."""
+    if isinstance(lag, ChangeSuperposition):
+        return lag.value(tau_s)
+    if lag is None:
+        lag = change_lag(t_eval, t_change)
+    return (-np.expm1(-lag / tau_s)) @ d_current
+
+
+def change_lag(t_eval: np.ndarray, t_change: np.ndarray) -> np.ndarray:
+    """Time since each current change, 0 before it (s), shape (len(t_eval), len(t_change))."""
+    return np.maximum(t_eval[:, None] - t_change[None, :], 0.0)
+
+
+def _lags(t_eval: np.ndarray, t_change: np.ndarray, d_current: np.ndarray):
+    """:func:`change_lag` for a few current changes; for many (a CV decay, a dynamic profile)
+    the recursion of :mod:`.rc_superpose`, which needs no (samples x changes) matrix."""
+    if t_change.size <= DIRECT_MAX_CHANGES:
+        return change_lag(t_eval, t_change)
+    return ChangeSuperposition(t_eval, t_change, d_current)
+
+
+def _rc_basis_dtau(lag: np.ndarray, d_current: np.ndarray, tau_s: float) -> np.ndarray:
+    """d rc_basis / d tau (per ohm)."""
+    if isinstance(lag, ChangeSuperposition):
+        return lag.dtau(tau_s)
+    return (-lag / tau_s ** 2 * np.exp(-lag / tau_s)) @ d_current
