@@ -251,6 +251,24 @@ def test_regular_export_with_a_broken_record_row_joins_on_datapoint(tmp_path):
         assert row["step_id"] == r["step_index"] and row["cycle_count"] == r["cycle"]
 
 
+def test_regular_export_names_lines_that_are_neither_records_nor_cycle_or_step_rows(tmp_path):
+    src = shared_file("real_exports", "neware", "nw_regular_export_ife_example.csv")
+    _, meta0 = read(src)
+    assert not any("neither record rows" in w for w in meta0.warnings)   # the real file has none
+    lines = src.read_text(encoding="latin-1").splitlines()[:500]
+    clean = tmp_path / "clean.csv"
+    clean.write_text("\n".join(lines) + "\n", encoding="latin-1")
+    lines[100:100] = ["\x01garbage,,", "3.7;abc"]                       # file lines 101 and 102
+    dst = tmp_path / "data.csv"
+    dst.write_text("\n".join(lines) + "\n", encoding="latin-1")
+    df, meta = read(dst)
+    raw = raw_regular(clean)
+    assert len(df) == len(raw)
+    np.testing.assert_array_equal(df["voltage_volt"], [float(r["Voltage(V)"]) for r in raw])
+    hit = [w for w in meta.warnings if "neither record rows" in w]
+    assert hit and "2 line(s)" in hit[0] and "line 101, 102" in hit[0], meta.warnings
+
+
 def test_step_number_kept_as_step_count_in_a_one_step_loop(tmp_path):
     rows = [",".join(HEADER)]
     for k, (sidx, snum) in enumerate([(1, 1), (2, 2), (2, 2), (2, 3), (2, 3)]):

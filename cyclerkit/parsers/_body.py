@@ -423,13 +423,17 @@ def exact_line_mapper(data: bytes, first_line: int, skipped: set | None = None):
     return lambda r: int(first_line + nonblank[r]) if r < len(nonblank) else first_line + r
 
 
-def prefilter(data: bytes, layout: Layout, first_line: int) -> tuple[bytes, np.ndarray]:
+def prefilter(data: bytes, layout: Layout, first_line: int) -> tuple[bytes, np.ndarray, list[int]]:
     """Slow path for hierarchical / fully-quoted exports: keep the matching
-    lines (quotes around a whole line removed) and their file line numbers."""
+    lines (quotes around a whole line removed); returns them, their file line
+    numbers and the file line numbers of the lines that are neither data nor
+    one of the layout's expected other lines (``Layout.line_skip``)."""
     lines = data.split(b"\n")
     keep = []
     numbers = []
+    unexpected: list[int] = []
     pat = re.compile(layout.line_filter.encode()) if layout.line_filter else None
+    other = re.compile(layout.line_skip.encode()) if pat is not None and layout.line_skip else None
     for k, ln in enumerate(lines):
         ln = ln.rstrip(b"\r")
         if not ln.strip():
@@ -438,11 +442,13 @@ def prefilter(data: bytes, layout: Layout, first_line: int) -> tuple[bytes, np.n
             ln = ln[1:-1]
         if pat is not None:
             if not pat.match(ln):
+                if other is not None and not other.match(ln):
+                    unexpected.append(first_line + k)
                 continue
             ln = pat.sub(b"", ln, count=1)
         keep.append(ln)
         numbers.append(first_line + k)
-    return b"\n".join(keep) + b"\n", np.asarray(numbers, dtype=np.int64)
+    return b"\n".join(keep) + b"\n", np.asarray(numbers, dtype=np.int64), unexpected
 
 
 __all__ = ["read_body", "field_count", "sniff_decimal", "repair_utf8", "locate_line", "prefilter",

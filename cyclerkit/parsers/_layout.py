@@ -165,6 +165,10 @@ class Layout:
     line_filter
         Regex a data line must match (e.g. the record rows of a hierarchical
         export); slow path, for small files only.
+    line_skip
+        With *line_filter*: regex of the other lines the layout expects (the
+        cycle and step rows of a hierarchical export), skipped quietly; a line
+        that is neither is skipped with a warning that names it.
     strip_line_quotes
         Data lines are wrapped in double quotes as a whole (Novonix HPC).
     header_prefix
@@ -185,6 +189,7 @@ class Layout:
     datetime_formats: tuple[str, ...] = ()
     meta: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
     line_filter: str | None = None
+    line_skip: str | None = None
     strip_line_quotes: bool = False
     header_prefix: str = ""
     min_score: float = 0.5

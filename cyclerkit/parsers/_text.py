@@ -101,7 +101,11 @@ def read_delimited(path: str | Path, layout: Layout, *, tz: str = "UTC", head: H
     line_numbers = None
     body = Body(head.source, offset)
     if layout.strip_line_quotes or layout.line_filter:
-        data, line_numbers = prefilter(body.bytes, layout, first_line)
+        data, line_numbers, unexpected = prefilter(body.bytes, layout, first_line)
+        if unexpected:
+            shown = ", ".join(str(k) for k in unexpected[:5]) + (", ..." if len(unexpected) > 5 else "")
+            meta.warn(f"{len(unexpected)} line(s) are neither record rows nor the export's other rows "
+                      f"(line {shown}): skipped")
         body = body.replaced(data)
         sample = data[: 1 << 16]
     # The data rows decide the real field count (trailing delimiters), by

@@ -94,7 +94,7 @@ NEWARE_REGULAR = dataclasses.replace(
     NEWARE_RECORD, name="neware_regular_csv",
     description="Neware hierarchical 'regular' export (cycle / step / record header rows)",
     columns=tuple(dataclasses.replace(c, required=False) if c.target == "_state" else c for c in _RECORD_COLUMNS),
-    magic=(r"^,,(?:Data ?Point|Record ?(?:ID|Index)),",), delimiters=(",",), line_filter=r"^,,",
+    magic=(r"^,,(?:Data ?Point|Record ?(?:ID|Index)),",), delimiters=(",",), line_filter=r"^,,", line_skip=r"^,?\d+,",
     header_prefix=",,", min_score=0.3, priority=2,
     fixup=lambda cols, meta: _regular_fixup(cols, meta),
 )
