@@ -33,6 +33,21 @@ from cyclerkit.characterisation import characterise
 
 NISSAN = "real_pulse_data/nissan_leaf_ornl_hppc"
 PANA = "real_pulse_data/panasonic_18650pf_kollmeyer_hppc"
+PANA_HPPC = (" n20degC_5", " n10degC_5", " 0degC_5", " 10degC_5", " 25degC_5")
+
+
+def _panasonic_hppc(keys) -> list[str]:
+    """The Panasonic 5-pulse HPPC .mat file whose name holds each key (one per temperature;
+    the leading space keeps " 0degC_5" from matching "10degC_5"); skips where one is missing."""
+    import glob
+    every = sorted(glob.glob(str(shared_file(PANA) / "**" / "*HPPC*.mat"), recursive=True))
+    files = []
+    for key in keys:
+        hits = [h for h in every if key in h.rsplit("/", 1)[-1]]
+        if not hits:
+            pytest.skip(f"no Panasonic HPPC file with {key!r} in its name")
+        files.append(hits[0])
+    return files
 
 
 NISSAN_FILES = ("NissanLeaf-cell-Low-Current-HPPC-25C-2.csv", "NissanLeaf-cell-Low-Current-HPPC-40C-1.csv")
@@ -101,15 +116,7 @@ def test_nissan_tables_are_physical(nissan):
 
 @pytest.mark.slow
 def test_panasonic_arrhenius_and_thermal():
-    import glob
-    base = shared_file(PANA)
-    files = []
-    for pat in ("*25degC_5Pulse_HPPC*.mat", "*0degC_5pulse_HPPC*.mat", "*n20degC_5Pulse_HPPC*.mat"):
-        hits = sorted(glob.glob(str(base / "**" / pat), recursive=True))
-        hits = [h for h in hits if "/0degC" in h] if pat.startswith("*0degC") else hits
-        if not hits:
-            pytest.skip(f"{pat} not available")
-        files.append(hits[0])
+    files = _panasonic_hppc((" 25degC_5", " 0degC_5", " n20degC_5"))
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         r = characterise(files, capacity_Ah=2.9)
@@ -153,7 +160,6 @@ def test_lgm50_r0_arrhenius():
 
 
 #: the HPPC file of each temperature (the names start with date and time, then a space)
-PANA_HPPC = (" n20degC_5", " n10degC_5", " 0degC_5", " 10degC_5", " 25degC_5")
 #: Validation RMSE over the pulse sets (mV) per temperature (-20, -10, 0, 10, 25 degC) with the
 #: current dependence written at every temperature: measured 15.3 / 12.3 / 12.0 / 9.5 / 8.3,
 #: plus ~8 %.  Issue 12's target is <= 10 mV: met at 10 and 25 degC, not yet below 10 degC (the
@@ -164,19 +170,11 @@ PANA_PULSE_RMSE_MV = (16.5, 13.3, 13.0, 10.3, 9.0)
 @pytest.mark.slow
 def test_panasonic_pulse_set_validation_five_temperatures(tmp_path):
     """Every pulse set of the five HPPC tests, simulated by the model parameters.json gives."""
-    import glob
     import json
 
     from cyclerkit.cell.ecm import CellModel
     from cyclerkit.characterisation.validation import pulse_sets, simulate_rows
-    base = shared_file(PANA)
-    every = sorted(glob.glob(str(base / "**" / "*HPPC*.mat"), recursive=True))
-    files = []
-    for key in PANA_HPPC:
-        hits = [h for h in every if key in h.rsplit("/", 1)[-1]]
-        if not hits:
-            pytest.skip(f"no Panasonic HPPC file with {key!r} in its name")
-        files.append(hits[0])
+    files = _panasonic_hppc(PANA_HPPC)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         r = characterise(files, capacity_Ah=2.9)
