@@ -159,6 +159,31 @@ def test_lgm50_r0_arrhenius():
     assert fit.ea_J_per_mol == pytest.approx(7.3e3, abs=3e3)
 
 
+def test_cli_record_glob_is_the_api_record_glob(tmp_path, capsys):
+    """``characterise 'file.mat#T25/*/Cell1'`` reads the records the glob names as the Python
+    API does (one record, joined in time order), so both give the same R0 points."""
+    import json
+
+    from cyclerkit.cli import main
+    path = str(shared_file("real_pulse_data/lgm50_wmg_pulse", "LGM50_5Ah_Pulse.mat"))
+    out = tmp_path / "lg25"
+    rc = main(["characterise", f"{path}#T25/*/Cell1", "--capacity-Ah", "5", "--partial", "--no-plots",
+               "--json", "-q", "-o", str(out)])
+    assert rc == 0
+    summary = json.loads(capsys.readouterr().out)
+    assert any("no rest of >= 600 s" in f for f in summary["flags"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = characterise([(path, "T25/*/Cell1")], capacity_Ah=5.0, partial=True)
+    text = (out / "summary.txt").read_text()
+    assert "RC pairs: none fitted" in text and "rests of ~0 s" not in text
+    p = r.tests[0].r0_points
+    on = p[p["edge"] == "on"]
+    assert len(on) == 9                                                 # one pulse per SOC level
+    assert float(np.median(on["r0_ohm"])) == pytest.approx(28.8e-3, rel=0.15)
+    assert f"R0 {1e3 * r.tests[0].table['r0_ohm'].min():.4g}" in text   # the CLI's table is the API's
+
+
 #: the HPPC file of each temperature (the names start with date and time, then a space)
 #: Validation RMSE over the pulse sets (mV) per temperature (-20, -10, 0, 10, 25 degC) with the
 #: current dependence written at every temperature: measured 15.3 / 12.3 / 12.0 / 9.5 / 8.3,

@@ -171,6 +171,24 @@ def test_real_lg_m50_misaligned_pulses():
     assert 25e-3 < min(vals) and max(vals) < 33e-3
 
 
+def test_real_lg_m50_off_edge_logged_before_the_voltage_moves():
+    # LG M50 at 0 degC: the pulse's end logs two samples with I = 0 but the loaded voltage (same
+    # time stamp), the relaxed voltage comes ~1 s later.  The edge is where the voltage moves: R0
+    # positive and of the on edge's size (plus 1 s of relaxation), not ~0 from the stale samples
+    import cyclerkit
+    path = shared_file("real_pulse_data", "lgm50_wmg_pulse", "LGM50_5Ah_Pulse.mat")
+    df, _ = cyclerkit.read(path, record="LGM50_5Ah_Pulse/T0/SoC5/Cell19/data")
+    i = df["current_ampere"].to_numpy()
+    v = df["voltage_volt"].to_numpy()
+    end = int(np.flatnonzero(np.abs(np.diff(i)) > 1)[-1]) + 1          # first I = 0 row after the pulse
+    assert i[end] == 0 and i[end + 1] == 0 and abs(v[end + 1] - v[end - 1]) < 1e-3   # the raw file's skew
+    r = r0_points(df, segment_steps(df), np.full(len(df), 0.5))
+    on, off = r[r["edge"] == "on"].iloc[0], r[r["edge"] == "off"].iloc[0]
+    assert off["delta_voltage_V"] == pytest.approx(v[end + 2] - v[end - 1], abs=1e-9)
+    assert 0.8 * on["r0_ohm"] < off["r0_ohm"] < 1.2 * on["r0_ohm"]
+    assert off["sample_delay_s"] > 0.9                                 # stated: relaxation is inside it
+
+
 def test_a_programmed_rest_logged_a_little_short_counts(paper):
     """A step lasts from its first to its last sample: a programmed 10 min rest logs as 599 s
     (real PyBOP Samsung HPPC); one logging interval / 1 % is allowed for, no more."""

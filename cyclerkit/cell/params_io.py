@@ -153,7 +153,12 @@ def model_kwargs(d: Mapping[str, Any], where: str) -> dict[str, Any]:
             c, dd = cols["ocv_charge_V"], cols["ocv_discharge_V"]
             if c is None and dd is None:
                 raise ConfigError(f"{where}: {ctx} needs 'ocv_V' (or 'ocv_charge_V'/'ocv_discharge_V')")
-            cols["ocv_V"] = c if dd is None else dd if c is None else np.nanmean(np.vstack([c, dd]), axis=0)
+            if c is None or dd is None:
+                cols["ocv_V"] = c if dd is None else dd
+            else:  # mean of the branches where both exist, the one that exists elsewhere (no empty-mean warning)
+                both = np.vstack([c, dd])
+                n_fin = np.isfinite(both).sum(axis=0)
+                cols["ocv_V"] = np.where(n_fin > 0, np.nansum(both, axis=0) / np.maximum(n_fin, 1), np.nan)
         r0 = arr(tab, "r0_ohm", ctx, n)
         if r0 is None:
             raise ConfigError(f"{where}: {ctx} is missing required key 'r0_ohm'")

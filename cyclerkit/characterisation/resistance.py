@@ -45,9 +45,14 @@ def _edge(t: np.ndarray, v: np.ndarray, i: np.ndarray, pre: int, post_lo: int, p
             abs(v[post] - v[b - 1]) > 0:
         b -= 1
         dv = v[post] - v[b]
-    # "after" not yet moved (voltage logged late)
-    if post + 1 < post_hi and abs(dv) < abs(v[post + 1] - v[b]) / 3.0:
-        post += 1
+    # "after" not yet moved (voltage logged late): some cyclers log one or two samples with the new
+    # current but the old voltage (the LG M50 pulse files' off edges); the edge is where it moves
+    for _ in range(3):
+        ahead = v[post + 1:min(post + 3, post_hi)]
+        if ahead.size and abs(v[post] - v[b]) < float(np.max(np.abs(ahead - v[b]))) / 3.0:
+            post += 1
+        else:
+            break
     return b, post
 
 

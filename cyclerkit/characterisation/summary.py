@@ -40,7 +40,8 @@ def _families(test) -> list[str]:
     dur = st["duration_s"].to_numpy(float)
     dt = st["dt_median_s"].to_numpy(float)
     out = []
-    rest = np.flatnonzero((kinds == "rest") & (np.arange(len(kinds)) > 0))
+    # a one-sample "rest" is current and voltage logged out of step at an edge, not a rest
+    rest = np.flatnonzero((kinds == "rest") & (np.arange(len(kinds)) > 0) & np.isfinite(dt) & (dur > 0))
     if not rest.size:
         return out
     prev = np.array([dur[k - 1] for k in rest])
@@ -55,11 +56,14 @@ def _families(test) -> list[str]:
 def _rc_section(test, n_rc: int) -> list[str]:
     tab = test.table
     L = []
-    fam = getattr(test, "rc_family", "") or "no fits"
+    fam = getattr(test, "rc_family", "")
+    fin = np.isfinite(tab["r1_ohm"].to_numpy(float))
+    if not fam or not fin.any():
+        return ["  RC pairs: none fitted (no rest or pulse of this test can identify a time constant; "
+                "the flags below say what the data lack)"]
     src = str(tab["rc_source"].iloc[0]) if "rc_source" in tab.columns and len(tab) else ""
     why = src[src.find("(") + 1:src.rfind(")")] if "(" in src else ""
     L.append(f"  RC pairs from the {fam}" + (f": {why}" if why else ""))
-    fin = np.isfinite(tab["r1_ohm"].to_numpy(float))
     for k in range(1, n_rc + 1):
         ident = tab[f"tau{k}_identified"].to_numpy(bool) if f"tau{k}_identified" in tab.columns else fin
         n_id = int((ident & fin).sum())

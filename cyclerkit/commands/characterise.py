@@ -45,30 +45,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_report_option(p)
 
 
-def _is_glob(text: str) -> bool:
-    return any(ch in text for ch in "*?[")
-
-
 def _inputs(args):
-    """The files as given, or read here where a read option applies or a record glob
-    (``FILE#T25/*/Cell1``) names several records of a many-record file (each one a test file)."""
+    """The files as given, or read here where a read option applies.
+
+    A record glob (``FILE#T25/*/Cell1``) is read as the Python API reads it: the
+    records it names are joined in time order into one record (the MATLAB
+    reader's rule), so the CLI and ``characterise([(path, glob)])`` agree."""
     kw = read_kwargs(args)
-    globbed = any(_is_glob(f.partition("#")[2]) for f in args.files)
-    if not globbed and all(v is None for k, v in kw.items() if k != "tz"):
+    if all(v is None for k, v in kw.items() if k != "tz"):
         return args.files
-    from ..parsers import iter_records, read
+    from ..parsers import read
     items = []
     for f in args.files:
         path, _, rec = f.partition("#")
-        if rec and _is_glob(rec):
-            found = list(iter_records(path, rec, **{k: v for k, v in kw.items() if k != "record"}))
-            if not found:
-                from ..errors import UsageError
-                raise UsageError(f"{f}: no record of {path} matches {rec!r} (see 'cyclerkit info {path}')")
-            for name, df, meta in found:
-                meta.source_path = f"{path}#{name}"
-                items.append((df, meta))
-            continue
         df, meta = read(path, **(kw | ({"record": rec} if rec else {})))
         meta.source_path = f
         items.append((df, meta))
