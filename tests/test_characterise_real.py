@@ -172,6 +172,8 @@ def test_cli_record_glob_is_the_api_record_glob(tmp_path, capsys):
     assert rc == 0
     summary = json.loads(capsys.readouterr().out)
     assert any("no rest of >= 600 s" in f for f in summary["flags"])
+    # 9 records, 6 h apart, each at its own SOC level: the SOC between them is not in the data
+    assert any("8 unlogged gap(s)" in f for f in summary["flags"])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         r = characterise([(path, "T25/*/Cell1")], capacity_Ah=5.0, partial=True)

@@ -9,7 +9,8 @@ from conftest import shared_file
 from cyclerkit.cell import synthetic as sy
 from cyclerkit.errors import DataError
 from cyclerkit.characterisation.segment import segment_steps
-from cyclerkit.characterisation.soc import cumulative_charge_Ah, estimate_capacity, soc_anchor, soc_trace
+from cyclerkit.characterisation.soc import (cumulative_charge_Ah, estimate_capacity, soc_anchor, soc_trace,
+                                            unlogged_soc_moves)
 
 
 @pytest.fixture(scope="module")
@@ -89,6 +90,28 @@ def test_soc_bridges_a_gap_with_the_capacity_counter():
     df2 = df.assign(current_ampere=i2)
     assert cumulative_charge_Ah(df2)[-1] == pytest.approx(q[-1] - q[0], abs=2e-3)
     assert cumulative_charge_Ah(df2.drop(columns="net_capacity_ah"))[-1] > q[-1] + 0.9
+
+
+def test_an_unlogged_move_between_rests_is_found_a_logging_pause_is_not(cell):
+    """Rows cut out of a synthetic HPPC: across a pause inside a long rest the rest voltage stays;
+    across a cut that removes a SOC-change discharge it moves, and nothing gives that charge."""
+    df = sy.paper_pulse_rest_test(cell, 25.0)
+    s = segment_steps(df)
+    rests = s[(s["kind"] == "rest") & (s["duration_s"] > 1800)]
+    r = rests.iloc[len(rests) // 2]
+    a, b = int(r["start_row"]), int(r["stop_row"])
+    pause = df.drop(index=df.index[a + (b - a) // 3:a + 2 * (b - a) // 3]).reset_index(drop=True)
+    assert unlogged_soc_moves(pause, segment_steps(pause)) == []
+    # cut from the middle of this long rest to the middle of the next one: the pulses and the
+    # SOC step between them are gone, the rest voltages on each side differ
+    nxt = rests.iloc[len(rests) // 2 + 1]
+    c = int(nxt["start_row"]) + (int(nxt["stop_row"]) - int(nxt["start_row"])) // 2
+    cut = df.drop(index=df.index[(a + b) // 2:c]).drop(columns=[x for x in df.columns if "capacity" in x])
+    cut = cut.reset_index(drop=True)
+    moves = unlogged_soc_moves(cut, segment_steps(cut))
+    assert len(moves) == 1
+    row, gap_s, v0, v1 = moves[0]
+    assert row == (a + b) // 2 and gap_s > 1800 and abs(v1 - v0) > 0.01
 
 
 def test_soc_errors():

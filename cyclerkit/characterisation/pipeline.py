@@ -134,6 +134,15 @@ def analyse_soc(test: TestAnalysis, capacity_Ah: float, eta: float, *, partial: 
     if test.soc is None:
         return test
     test.soc = np.asarray(test.soc, float)
+    moves = soc.unlogged_soc_moves(df, steps)
+    if moves:
+        row, gap_s, v0, v1 = moves[0]
+        test.flags.append(
+            f"{', '.join(Path(f).name for f in test.files)} ({test.temperature_C:.1f} degC): SOC: {len(moves)} "
+            f"unlogged gap(s) across which the rest voltage moved (first: {gap_s / 3600:.3g} h before row {row}, "
+            f"{v0:.3f} -> {v1:.3f} V) and no capacity counter gives the charge: the SOC counted after them is "
+            "not the cell's, so the tables' SOC axis is not either; characterise each part alone with its own "
+            "--soc0, or give a record with the charge between the parts logged")
     test.ocv_points = _stage(test, "OCV points", partial, ocv.ocv_points, df, steps, test.soc)
     step("OCV")
     return test

@@ -311,3 +311,46 @@ def soc_trace(df: pd.DataFrame, capacity_Ah: float, *, coulombic_efficiency: flo
     else:
         raise DataError(f"anchor must be 'auto', 'full', 'empty' or a number, got {anchor!r}")
     return val + (q - q[row]) / capacity_Ah
+
+
+#: A rest voltage that moves by more than this (V) across an unlogged gap moved the SOC there.
+UNLOGGED_MOVE_V = 0.010
+
+
+def unlogged_soc_moves(df: pd.DataFrame, steps: pd.DataFrame, *, min_move_V: float = UNLOGGED_MOVE_V
+                       ) -> list[tuple[int, float, float, float]]:
+    """Time gaps that no counter bridges, across which the cell's rest voltage moved.
+
+    A logging pause inside a rest leaves the rest voltage where it was; records joined
+    from separate files (one pulse per SOC level, the discharges between them not
+    logged, as in the LG M50 pulse file) show a different rest voltage on each side.
+    The charge moved there is not in the data, so the SOC counted after such a gap is
+    not the cell's.
+
+    Returns
+    -------
+    list of (row, gap_s, v_before_V, v_after_V)
+        *row* is the first row after the gap.
+    """
+    from .segment import gap_mask
+    t = df["test_time_second"].to_numpy(dtype=float)
+    if t.size < 3 or len(steps) < 2:
+        return []
+    long_dt = np.flatnonzero(gap_mask(t))
+    if not long_dt.size:
+        return []
+    v = df["voltage_volt"].to_numpy(dtype=float)
+    i = np.nan_to_num(df["current_ampere"].to_numpy(dtype=float))
+    rest_A = max(float(steps.attrs.get("rest_current_A", 0.0)), 1e-9)
+    bridged = set()
+    if "gap_before" in steps.columns:
+        st = steps["start_row"].to_numpy()
+        bridged = {int(r) for r in st[steps["gap_before"].to_numpy(bool)]}
+    out = []
+    for k in long_dt:
+        row = int(k) + 1
+        if row in bridged or abs(i[k]) > rest_A or abs(i[row]) > rest_A:
+            continue  # a counter gave the charge, or a load runs across the gap (counted)
+        if abs(v[row] - v[k]) > min_move_V:
+            out.append((row, float(t[row] - t[k]), float(v[k]), float(v[row])))
+    return out
