@@ -243,6 +243,11 @@ def test_quick_hppc_single_temperature(cell):
     assert _rel(tab["r1_ohm"][m], tru["r1_ohm"][m]).max() < 0.10
     assert _rel(tab["tau1_s"][m], tru["tau1_s"][m]).max() < 0.10
     assert r.validation["rmse_mV"].iloc[0] < 10
+    # every level has a 1 h rest that identifies both pairs: its rows are identified even though the
+    # 40 s rests at the same SOC cannot see tau2 (they must not un-identify the row, nor raise a flag)
+    for k in (1, 2):
+        assert tab[f"tau{k}_identified"][m].all(), tab.loc[m, ["soc", f"tau{k}_identified", "rc_from"]]
+    assert not any("RC pairs not identified" in f for f in r.flags), r.flags
 
 
 def test_bad_input_messages(cell):

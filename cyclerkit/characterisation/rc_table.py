@@ -182,8 +182,13 @@ def rc_pair_columns(out: pd.DataFrame, test: TestAnalysis, grid: np.ndarray, n_r
                 out["n_rc_fits"] = points_to_grid(s_all, np.ones(s_all.size), grid)[3]
                 ext |= e & np.isfinite(val)
         out[f"c{k}_F"] = out[f"tau{k}_s"] / out[f"r{k}_ohm"]
-        ident = _row_identified(grid, s_all, id_k if not flag_bound else np.zeros(s_all.size, bool),
-                                np.isfinite(out[f"r{k}_ohm"].to_numpy(float)))
+        # a row is identified when the fits its value is built from identify it (a short rest that
+        # cannot see tau2 does not un-identify the long rest at the same SOC whose value the row holds)
+        if ok_k.sum() >= 2:
+            id_use = id_k[ok_k]
+        else:  # the fallback's fits: the other family's are identified ones, refits and bounded fits are not
+            id_use = np.full(len(use), "does not identify pair" in src)
+        ident = _row_identified(grid, s_use, id_use, np.isfinite(out[f"r{k}_ohm"].to_numpy(float)))
         out[f"r{k}_identified"] = ident
         out[f"tau{k}_identified"] = ident
         labels = use["label"].to_numpy() if "label" in use.columns else np.array([""] * len(use))
@@ -213,9 +218,13 @@ def rc_pair_columns(out: pd.DataFrame, test: TestAnalysis, grid: np.ndarray, n_r
             out[col] = points_to_grid(s_all, cand[src].to_numpy(float), grid,
                                       max_extrapolation=max_extrapolation)[0].round()
     ident_all = _all_pairs(cand, n_rc)
+    # a fit that does not identify a pair matters only where no identified fit lies at its SOC
+    s_id = s_all[ident_all]
+    covered = np.array([bool(np.any(np.abs(s_id - x) <= 0.02)) for x in s_all], bool)
+    ident_all = ident_all | covered
     n_bad = int((~ident_all).sum())
     if n_bad:
-        held = ~use_all
+        held = ~use_all & ~covered
         reasons = sorted({r for r in (_why(cand, j) for j in np.flatnonzero(~ident_all)) if r})
         test.flags.append(
             f"{test.label}: RC pairs not identified by the data at {n_bad} of {len(cand)} {cand['family'].iloc[0]} "
