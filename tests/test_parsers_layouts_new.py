@@ -232,6 +232,53 @@ def test_pec_three_cells_side_by_side_is_warned(tmp_path):
     assert any("several cells side by side" in w for w in meta.warnings)
 
 
+# =================================================================== Digatron (McMaster CSV)
+def _digatron(t0_s: float = 91148.386) -> tuple[str, dict]:
+    """A Digatron CSV as McMaster's lab writes it (Kollmeyer LG 18650HG2 data): a padded preamble, the
+    header, a units row, rows ending in a comma, durations past 24 h, a NUL line at the end.  Header,
+    units row, the sample row's field formats and the NUL ending are those documented by open-source
+    readers of that dataset and their tests."""
+    t, i, v, _ = cell_trace()
+    pre = ["Cycler Data,,,,,,,,,,,,,,", "Measurement ID,585,,,,,,,,,,,,,", "Battery Name,LG HG2 18650_SN62A4,,,,,,,,,,,,,",
+           "Nominal Capacity, 3,,,,,,,,,,,,,", "Test section,C20DisCh,,,,,,,,,,,,,",
+           "Start Time,11/26/2018 7:22:10 PM,,,,,,,,,,,,,"] + [",,,,,,,,,,,,,,"] * 22
+    head = ["Time Stamp,Step,Status,Prog Time,Step Time,Cycle,Cycle Level,Procedure,Voltage,Current,Temperature,"
+            "Capacity,WhAccu,Cnt,", ",,,,,,,,[V],[A],[C],[Ah],[Wh],[Cnt],"]
+    start = dt.datetime(2018, 11, 27, 20, 41, 18)
+
+    def hms(x):
+        return f"{int(x // 3600):02d}:{int(x % 3600 // 60):02d}:{x % 60:06.3f}"
+    rows, step, t_step, cap = [], 0, 0.0, 0.0
+    for k in range(len(t)):
+        if k == 0 or np.sign(i[k]) != np.sign(i[k - 1]):
+            step, t_step, cap = step + 1, t[k], 0.0
+        status = "CHA" if i[k] > 0 else "DCH" if i[k] < 0 else "PAU"
+        stamp = (start + dt.timedelta(seconds=float(t[k]))).strftime("%m/%d/%Y %I:%M:%S %p")
+        rows.append(f"{stamp.lstrip('0')},{step},{status},{hms(t0_s + t[k])},{hms(t[k] - t_step)},0,0,LG_HG2_NN_Char,"
+                    f"{v[k]:.5f},{i[k]:.5f},24.51234,{cap:.5f},{3.7 * cap:.5f},13.00000,")
+        cap += i[k] / 3600.0
+    return "\r\n".join(pre + head + rows) + "\r\n\x00\r\n", {"t": t0_s + t, "i": i, "v": v}
+
+
+def test_digatron_csv(tmp_path):
+    text, truth = _digatron()
+    p = tmp_path / "585_C20DisCh.csv"
+    p.write_bytes(text.encode("ascii"))
+    assert detect(p) == "digatron_csv"
+    df, meta = read(p)
+    assert len(df) == 60                                             # the units row and the NUL line are no rows
+    np.testing.assert_allclose(df["test_time_second"], np.round(truth["t"], 3), atol=1e-9)   # 25:19:08.386 etc.
+    np.testing.assert_allclose(df["voltage_volt"], np.round(truth["v"], 5), atol=1e-9)
+    np.testing.assert_allclose(df["current_ampere"], truth["i"], atol=1e-9)                 # signed, + = charge
+    assert meta.cell_id == "LG HG2 18650_SN62A4" and meta.extra["procedure"] == "C20DisCh"
+    # test time 0 is the program's start: first stamp - first Prog Time, the preamble's Start Time to 1 s
+    assert meta.start_time_utc == dt.datetime(2018, 11, 26, 19, 22, 9, 614000, tzinfo=UTC)
+    assert any("holds the units" in c for c in meta.conversions)
+    assert meta.warnings == ["line 91: the file ends with a line of NUL bytes (padding, not data): ignored"]
+    assert df["temperature_t1_celsius"].iloc[0] == pytest.approx(24.51234)
+    assert meta.extra["current_sign"]["voltage_response"]["decision"] == "charge"
+
+
 # =================================================================== Landt / LANHE
 def _landt_rows(t, i, v):
     cap = np.cumsum(np.abs(i)) / 3.6

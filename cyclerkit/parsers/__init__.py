@@ -34,7 +34,7 @@ from typing import TYPE_CHECKING, Iterable, Iterator
 
 from ..errors import CyclerkitError, ParseError, UnknownFormatError, UsageError
 from ..schema import RecordMetadata
-from . import arbin, basytec, bdf, biologic, bitrode, generic, landt, maccor, neware, novonix, pec, plain
+from . import arbin, basytec, bdf, biologic, bitrode, digatron, generic, landt, maccor, neware, novonix, pec, plain
 from ._layout import Column, Layout, StateSign, with_unit  # noqa: F401  (re-exported for layout authors)
 from ._detect import best_layout
 from ._head import looks_binary, read_head
@@ -47,7 +47,7 @@ if TYPE_CHECKING:
 #: Every delimited-text layout, by name.
 TEXT_LAYOUTS: dict[str, Layout] = {
     lay.name: lay
-    for mod in (arbin, bitrode, maccor, biologic, neware, basytec, novonix, pec, landt, bdf, plain)
+    for mod in (arbin, bitrode, maccor, biologic, neware, basytec, novonix, pec, digatron, landt, bdf, plain)
     for lay in mod.LAYOUTS
 }
 

@@ -249,7 +249,10 @@ def _report_invalid(body: Body, invalid, table, names, include, types, delimiter
             # the other rows carry a trailing delimiter; this complete last row does not
             table = _append_row(table, text, delimiter, names, include, types, decimal)
             continue
-        if is_last:
+        if is_last and not text.strip("\x00 \t\r\n"):
+            # some exporters (Digatron) end the file with a line of NUL bytes: padding, not a row
+            dropped.append(f"{where}: the file ends with a line of NUL bytes (padding, not data): ignored")
+        elif is_last:
             dropped.append(f"{where}: last row is cut off ({nf} of {len(names)} fields); dropped "
                            "(file truncated?)")
         else:

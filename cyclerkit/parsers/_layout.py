@@ -207,6 +207,9 @@ class Layout:
     #: The fixup reads or makes the wall-clock column (``_datetime``); when
     #: False the clock may be read lazily (only its two ends) as without a fixup.
     fixup_uses_clock: bool = True
+    #: Regex of a line right after the header that holds the units (Digatron's
+    #: ``,,,,,,,,[V],[A],[C],...``): skipped, and said so, when it matches.
+    units_row: str | None = None
     #: Score by how much of the header the layout explains only (a generic
     #: layout must not win a vendor file by covering its own few names).
     explain_header: bool = False

@@ -6,6 +6,7 @@ canonical frame."""
 from __future__ import annotations
 
 import datetime as _dt
+import re
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -91,6 +92,10 @@ def read_delimited(path: str | Path, layout: Layout, *, tz: str = "UTC", head: H
     names = unique_names(header.headers)
 
     data_start = header.line_index + 1
+    if layout.units_row and data_start < len(head.lines) and re.match(layout.units_row, head.lines[data_start]):
+        meta.conversions.append(f"line {data_start + 1} holds the units ({head.lines[data_start].strip(' ,')[:60]}): "
+                                "skipped")
+        data_start += 1
     first_line = data_start + 1  # 1-based
     offset = head.offsets[data_start] if data_start < len(head.offsets) else len(head.raw)
     if head.source.in_memory and data_start >= len(head.offsets):
