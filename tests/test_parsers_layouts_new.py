@@ -277,6 +277,13 @@ def test_digatron_csv(tmp_path):
     assert meta.warnings == ["line 91: the file ends with a line of NUL bytes (padding, not data): ignored"]
     assert df["temperature_t1_celsius"].iloc[0] == pytest.approx(24.51234)
     assert meta.extra["current_sign"]["voltage_response"]["decision"] == "charge"
+    # a current profile (Status TABLE) names no direction: the signed current is kept, not re-signed
+    p2 = tmp_path / "586_UDDS.csv"
+    p2.write_bytes(text.replace(",CHA,", ",TABLE,").replace(",DCH,", ",TABLE,").encode("ascii"))
+    df2, meta2 = read(p2)
+    np.testing.assert_allclose(df2["current_ampere"], truth["i"], atol=1e-9)
+    assert meta2.source_current_sign.startswith("signed, positive = charge")
+    assert meta2.warnings == meta.warnings
 
 
 # =================================================================== Landt / LANHE

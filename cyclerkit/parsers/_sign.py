@@ -242,7 +242,9 @@ def apply_sign(current: np.ndarray, states, layout: Layout, meta: RecordMetadata
         _record(meta, f"--sign {override}", ev)
         return out
     if layout.sign is not None and states is not None:
-        return _by_states(current, states, layout, meta, state_header, voltage)
+        out = _by_states(current, states, layout, meta, state_header, voltage)
+        if out is not None:
+            return out
     if layout.current_positive == "infer":
         return _inferred(current, voltage, meta, header)
     if layout.current_positive == "discharge":
@@ -282,7 +284,7 @@ def _inferred(current: np.ndarray, voltage: np.ndarray | None, meta: RecordMetad
     return out
 
 
-def _by_states(current, states, layout: Layout, meta: RecordMetadata, state_header, voltage) -> np.ndarray:
+def _by_states(current, states, layout: Layout, meta: RecordMetadata, state_header, voltage) -> np.ndarray | None:
     code, mapping = state_codes(states, layout.sign)
     meta.extra["_state_code"] = code
     loaded = np.abs(current) > 0
@@ -295,6 +297,10 @@ def _by_states(current, states, layout: Layout, meta: RecordMetadata, state_head
     meta.extra["state_mapping"] = mapping
     evidence = {"state_column": state_header, "loaded_rows_in_charge_or_discharge_states": n_c + n_d,
                 "rows_signed_like_their_state": agree}
+    if not (n_c + n_d) and has_negative:
+        # every loaded row is in a state that names no direction (a Digatron TABLE profile) and the
+        # current has both signs: the state column says nothing, the export's own sign rule applies
+        return None
     if (n_c + n_d) and has_negative and agree >= 0.99 * (n_c + n_d):
         meta.source_current_sign = (f"signed, positive = charge, consistent with state column "
                                     f"'{state_header}' ({agree}/{n_c + n_d} loaded rows)")
