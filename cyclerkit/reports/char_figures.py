@@ -80,8 +80,13 @@ def draw_record(fig, res: Results, label: str) -> None:
     y = [("voltage_V", "voltage / V", 1.0), ("current_A", "current / A\n(> 0 charges)", 1.0)]
     if temp:
         y.append(("temperature_C", "temperature / °C", 1.0))
+    # no line across a stretch the cycler did not log (records joined from several files, unlogged
+    # SOC moves): a line there would draw data that does not exist
+    dt = np.diff(th) * 3600.0
+    cut = np.flatnonzero(dt > max(300.0, 10.0 * float(np.median(dt)))) + 1 if dt.size else np.array([], int)
     for ax, (c, lab, sc) in zip(axes, y):
-        ax.plot(th, rec[c].to_numpy(float) * sc, lw=0.7, color="0.15")
+        ax.plot(np.insert(th, cut, np.nan), np.insert(rec[c].to_numpy(float) * sc, cut, np.nan), lw=0.7,
+                color="0.15")
         ax.set_ylabel(lab)
     handles = [proxy(color="0.15", ls="-", lw=1.0, label="measured (min/max envelope)")]
     steps = res.frame("steps", label)
