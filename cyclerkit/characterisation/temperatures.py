@@ -14,6 +14,7 @@ from __future__ import annotations
 from typing import Callable
 
 import numpy as np
+import pandas as pd
 
 from ..errors import DataError
 from .analysis import TestAnalysis
@@ -53,6 +54,41 @@ def fit_arrhenius_all(tests: list[TestAnalysis], grid: np.ndarray, n_rc: int, t_
     return out
 
 
+def _pair_temperatures(t: TestAnalysis, f: pd.DataFrame, pos: dict[int, int], Tm: np.ndarray, k: int) -> np.ndarray:
+    """Cell temperature (degC) each relaxation fit's pair *k* resistance was measured at.
+
+    The rest shows the RC voltage the pulse before it left, ``V_k = I int R_k(T(s))
+    exp(-(t_off - s) / tau_k) ds / tau_k``: the resistance over the pulse weighted by the
+    branch's memory, i.e. over its last few ``tau_k``, not at the rest (the cell cools in
+    it: a 0.5 C step at 0 degC warms the reference cell by ~2 K, and R1 at 4.8 %/K read
+    at the rest's mean temperature came out 5 % low, Ea(R1) 4 % low).  Returned is the
+    temperature of that weighting (mean of ``exp(-(t_off - s) / tau_k)`` over the pulse's
+    samples, time-weighted); the rest's mean where the pulse or tau_k is unknown."""
+    time = t.df["test_time_second"].to_numpy(float)
+    out = np.full(len(f), float(t.temperature_C))
+    tau = f[f"tau{k}_s"].to_numpy(float) if f"tau{k}_s" in f.columns else np.full(len(f), np.nan)
+    for j, step in enumerate(f["step"].astype(int)):
+        i = pos.get(int(step))
+        if i is None:
+            continue
+        a, b = int(t.steps["start_row"].iloc[i]), int(t.steps["stop_row"].iloc[i])
+        rest = Tm[a:b]
+        if np.isfinite(rest).any():
+            out[j] = float(np.nanmean(rest))
+        if i < 1 or not np.isfinite(tau[j]) or tau[j] <= 0:
+            continue
+        a_l = int(t.steps["start_row"].iloc[i - 1])
+        s, T = time[a_l:a], Tm[a_l:a]
+        ok = np.isfinite(s) & np.isfinite(T)
+        if ok.sum() < 2:
+            continue
+        s, T = s[ok], T[ok]
+        w = np.exp(-(s[-1] - s) / tau[j]) * np.gradient(s)
+        if np.sum(w) > 0:
+            out[j] = float(np.sum(w * T) / np.sum(w))
+    return out
+
+
 def temperature_correct(tests: list[TestAnalysis], arr: dict[str, ArrheniusFit], n_rc: int,
                         min_spread_K: float = 0.05) -> bool:
     """Refer each R0 point and RC fit to its test's temperature with the fitted Ea.
@@ -60,9 +96,11 @@ def temperature_correct(tests: list[TestAnalysis], arr: dict[str, ArrheniusFit],
     A test is one temperature in the tables, but the cell warms during it (a
     pulse at 4 % / K of R0 for Ea = 25 kJ/mol makes 0.5 K matter): each point
     is scaled by ``f(T_test) / f(T_point)`` with ``f`` the Arrhenius factor and
-    ``T_point`` the measured cell temperature at the edge (R0) or the mean over
-    the rest (RC).  The raw values stay in ``*_raw`` columns.  Returns True if
-    anything changed.
+    ``T_point`` the measured cell temperature at the edge (R0) or, for pair k of a
+    relaxation fit, over the pulse before the rest weighted by ``exp(-(t_off - s) /
+    tau_k)`` (:func:`_pair_temperatures`; ``temperature_C`` holds pair 1's,
+    ``temperature_rk_C`` the others').  The raw values stay in ``*_raw`` columns.
+    Returns True if anything changed.
     """
     from ..cell.temperature import arrhenius_factor
     changed = False
@@ -90,20 +128,18 @@ def temperature_correct(tests: list[TestAnalysis], arr: dict[str, ArrheniusFit],
         f = t.rc_fits
         if f is not None and len(f) and "step" in f.columns:
             f = f.copy()
-            st = t.steps.set_index("step")
-            Tp = []
-            for k in f["step"].astype(int):
-                a, b = int(st.loc[k, "start_row"]), int(st.loc[k, "stop_row"])
-                Tp.append(float(np.nanmean(Tm[a:b])) if np.isfinite(Tm[a:b]).any() else t.temperature_C)
-            Tp = np.asarray(Tp)
-            if np.nanmax(np.abs(Tp - t.temperature_C)) <= min_spread_K:
+            pos = {int(x): j for j, x in enumerate(t.steps["step"].astype(int))}
+            Tk = {k: _pair_temperatures(t, f, pos, Tm, k) for k in range(1, n_rc + 1)}
+            if max(np.nanmax(np.abs(x - t.temperature_C)) for x in Tk.values()) <= min_spread_K:
                 continue
-            f["temperature_C"] = Tp
+            f["temperature_C"] = Tk[1]
             for k in range(1, n_rc + 1):
                 e = f"r{k}"
                 if e not in arr or f"{e}_ohm" not in f.columns:
                     continue
-                g = arrhenius_factor(t.temperature_C, arr[e].ea_J_per_mol) / arrhenius_factor(Tp, arr[e].ea_J_per_mol)
+                if k > 1:
+                    f[f"temperature_{e}_C"] = Tk[k]
+                g = arrhenius_factor(t.temperature_C, arr[e].ea_J_per_mol) / arrhenius_factor(Tk[k], arr[e].ea_J_per_mol)
                 raw = f[f"{e}_ohm_raw"].to_numpy(float) if f"{e}_ohm_raw" in f.columns else f[f"{e}_ohm"].to_numpy(float)
                 f[f"{e}_ohm_raw"] = raw
                 f[f"{e}_ohm"] = raw * g
