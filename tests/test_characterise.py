@@ -6,8 +6,9 @@ test and through HPPC at 0, 25 and 40 degC with cycler-like logging, noise and
 quantisation, WRITTEN as real Arbin CSV exports (Maccor for one test) and
 characterised from the files.  Recovered vs true:
 
-capacity 0.5 %, OCV 2 mV above SOC 0.25, R0 3 %, R1 and tau1
-10 %, R2 and tau2 25 %, Ea 10 %.
+capacity 0.5 %, OCV 2 mV above SOC 0.25; paper test (issue 12's limits): R0 3 %,
+R1 5 %, tau1 5 %, R2 10 %, tau2 5 %, Ea 2 %; HPPC: R0 3 %, R1 and tau1 10 %, R2 and
+tau2 25 %, Ea 10 %.
 """
 from __future__ import annotations
 
@@ -46,9 +47,22 @@ def _files(tmp_path_factory, cell, gen, name):
     return paths
 
 
+#: The paper test logged 0.1 s for the first 60 s after each current edge (then 1 s under
+#: current, 10 s at rest), as a test meant to identify the fast pair is: 60 s is three fast
+#: time constants at 40 degC.  With the 10 s fast window of the default logging a rest holds
+#: 0.55 tau1 of fast samples and then one sample per 0.55 tau1: the Cramer-Rao bound on tau1
+#: from one rest at 40 degC (R1 5.6 mOhm, 8 mV at 0.5 C, 0.3 mV noise) is 3.8 %, 2.7 % from
+#: the two rests at a SOC, and the largest of ~10 SOC levels' errors exceeds 5 % in about
+#: half the noise draws (this seed: 8 %) whatever the (unbiased) fit; with 60 s the bound
+#: is 1.9 % per rest.
+PAPER_LOGGING = syn.LoggingConfig(fast_window_s=60.0)
+
+
 @pytest.fixture(scope="module")
 def paper(tmp_path_factory, cell):
-    return characterise(_files(tmp_path_factory, cell, syn.paper_pulse_rest_test, "paper"))
+    def gen(c, T):
+        return syn.paper_pulse_rest_test(c, T, logging=PAPER_LOGGING)
+    return characterise(_files(tmp_path_factory, cell, gen, "paper"))
 
 
 @pytest.fixture(scope="module")
@@ -91,17 +105,20 @@ def test_paper_test_recovers_the_cell(paper, cell):
             err = np.abs(tab[c] - tru[c])[o]
             assert err.max() < _ocv_tol(t.temperature_C), (t.label, c, err.max())
         assert np.median(tab["hysteresis_mV"] - tru["hysteresis_V"] * 1e3) == pytest.approx(0, abs=1.0)
+        # issue 12's limits: R0 3 %, tau1 5 %, tau2 5 % at every temperature and SOC
+        # (measured 2.4 / 3.9 / 3.2 % worst); R1 measured <= 2.3 %, R2 <= 5.0 %
         assert _rel(tab["r0_ohm"], tru["r0_ohm"]).max() < 0.03, t.label
-        assert _rel(tab["r1_ohm"], tru["r1_ohm"]).max() < 0.10, t.label
-        assert _rel(tab["tau1_s"], tru["tau1_s"]).max() < 0.10, t.label
-        assert _rel(tab["r2_ohm"], tru["r2_ohm"]).max() < 0.25, t.label
-        assert _rel(tab["tau2_s"], tru["tau2_s"]).max() < 0.25, t.label
+        assert _rel(tab["r1_ohm"], tru["r1_ohm"]).max() < 0.05, t.label
+        assert _rel(tab["tau1_s"], tru["tau1_s"]).max() < 0.05, t.label
+        assert _rel(tab["r2_ohm"], tru["r2_ohm"]).max() < 0.10, t.label
+        assert _rel(tab["tau2_s"], tru["tau2_s"]).max() < 0.05, t.label
         assert (tab["at_bound"] == "").all()
         assert (tab["fit_rmse_mV"] < 1.0).all()                 # 0.3 mV noise + 0.1 mV ADC
         np.testing.assert_allclose(tab["c1_F"], tab["tau1_s"] / tab["r1_ohm"])
     for e in ("r0", "r1", "r2"):
         fit = r.activation_energy(e)
-        assert fit.ea_J_per_mol == pytest.approx(cell.ea_J_per_mol[e], rel=0.10), e
+        # issue 12: Ea within 2 % (measured -0.8 / -1.1 / -0.4 %)
+        assert fit.ea_J_per_mol == pytest.approx(cell.ea_J_per_mol[e], rel=0.02), e
         assert 0 < fit.ea_stderr_J_per_mol < 0.05 * fit.ea_J_per_mol
     # thermal from the measured surface temperature
     assert r.thermal.identifiable
