@@ -52,9 +52,10 @@ def _files(tmp_path_factory, cell, gen, name):
 #: time constants at 40 degC.  With the 10 s fast window of the default logging a rest holds
 #: 0.55 tau1 of fast samples and then one sample per 0.55 tau1: the Cramer-Rao bound on tau1
 #: from one rest at 40 degC (R1 5.6 mOhm, 8 mV at 0.5 C, 0.3 mV noise) is 3.8 %, 2.7 % from
-#: the two rests at a SOC, and the largest of ~10 SOC levels' errors exceeds 5 % in about
-#: half the noise draws (this seed: 8 %) whatever the (unbiased) fit; with 60 s the bound
-#: is 1.9 % per rest.
+#: the two rests at a SOC (merged by inverse variance), and the worst of ~10 SOC levels
+#: exceeds 5 % in two of five noise draws tried (seeds 0-4: 8.0, 5.6, 2.9, 3.9, 3.6 %) with
+#: an unbiased fit (noiseless: -0.1..-0.3 %); with 60 s the bound is 1.9 % per rest (seeds
+#: 0-3 at 40 degC: 2.3, 1.9, 1.9, 3.5 %).
 PAPER_LOGGING = syn.LoggingConfig(fast_window_s=60.0)
 
 
