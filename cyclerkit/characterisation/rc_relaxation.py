@@ -13,9 +13,10 @@ exp(-t_p/tau_k))``.  ``C_k = tau_k / R_k``.
 
 Fitting strategy
 ----------------
-* The rest is decimated to at most ``max_points`` samples log-spaced in time
-  from the edge, so early (fast) and late (slow) dynamics weigh alike and each
-  fit stays cheap; the RMSE is reported on *all* samples of the rest.
+* The rest is averaged into at most ``max_points`` bins log-spaced in time
+  from the edge (:func:`.rc_result.log_bin`, each bin weighted by the square root
+  of its sample count), so each fit stays cheap and no sample's information is
+  dropped; the RMSE is reported on *all* samples of the rest.
 * Bounds follow what the data can identify: ``3 x dt <= tau <= rest / 3``
   (``dt`` = sampling interval right after the edge); ``R_k >= 0``.
 * Initial guesses come from a linear method: for every combination of time
@@ -51,7 +52,7 @@ import numpy as np
 
 from ..errors import DataError
 from .rc_result import (_LEASTSQ_OPTS, RelaxationFit, _correlations, _finish, _rename_bounds, _sorted_pairs,
-                        _warm_values, log_decimate)
+                        _warm_values, log_bin, log_decimate)
 
 
 def _gain(tau: np.ndarray, pulse_s: float) -> np.ndarray:
@@ -173,7 +174,8 @@ def fit_relaxation(time_s: np.ndarray, voltage_V: np.ndarray, *, current_A: floa
     t_edge_s : float, optional
         Time of the current edge (default ``time_s[0]``).
     max_points : int
-        Largest number of (log-spaced) samples used in the non-linear fit.
+        Largest number of (log-spaced) bins of samples the non-linear fit uses
+        (:func:`.rc_result.log_bin`).
     tau_min_samples, tau_max_fraction : float
         Bounds ``tau_min_samples * dt <= tau <= tau_max_fraction * rest``.
     max_nfev : int, optional
@@ -220,8 +222,8 @@ def fit_relaxation(time_s: np.ndarray, voltage_V: np.ndarray, *, current_A: floa
                         f"tau must lie between {tau_min_samples:g} samples ({tau_min:.3g} s) and "
                         f"{tau_max_fraction:.2g} of the rest ({tau_max:.3g} s); a longer rest or faster "
                         "logging is needed")
-    idx = log_decimate(t_all, max_points)
-    t, v = t_all[idx], v_all[idx]
+    t, v, counts = log_bin(t_all, v_all, max_points)
+    wts = np.sqrt(counts)
     g_idx = log_decimate(t, 300)
     ocv0, r0_, tau0 = _linear_grid_start(t[g_idx], v[g_idx], n_rc, tau_min, tau_max, current_A, pulse_duration_s)
     tau0 = np.clip(tau0, tau_min * 1.05, tau_max / 1.05)
@@ -253,7 +255,7 @@ def fit_relaxation(time_s: np.ndarray, voltage_V: np.ndarray, *, current_A: floa
         pv = p.valuesdict()
         r = np.array([pv[f"r{k + 1}"] for k in range(n_rc)])
         tau = np.array([pv[f"tau{k + 1}"] for k in range(n_rc)])
-        return _relax_model(t, pv["ocv"], r, tau, current_A, pulse_duration_s) - v
+        return (_relax_model(t, pv["ocv"], r, tau, current_A, pulse_duration_s) - v) * wts
 
     def jac(p):
         # analytic Jacobian (columns in the order the parameters were added: ocv, r1, tau1, r2, ...):
@@ -268,7 +270,7 @@ def fit_relaxation(time_s: np.ndarray, voltage_V: np.ndarray, *, current_A: floa
             g = -np.expm1(-pulse_duration_s / tk)
             out[:, 1 + 2 * k] = current_A * g * e
             out[:, 2 + 2 * k] = current_A * rk * e * (g * t - eg * pulse_duration_s) / tk ** 2
-        return out
+        return out * wts[:, None]
 
     res = lmfit.minimize(resid, params, method="leastsq", nan_policy="omit", Dfun=jac, max_nfev=max_nfev,
                          **_LEASTSQ_OPTS)

@@ -133,6 +133,24 @@ def log_decimate(t: np.ndarray, max_points: int) -> np.ndarray:
     return idx
 
 
+def log_bin(t: np.ndarray, v: np.ndarray, max_points: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Samples of increasing *t* (>= 0) averaged in at most ``max_points`` bins log-spaced in
+    time: bin mean time, mean value and sample count (every sample kept when there are few).
+
+    Unlike :func:`log_decimate`, which keeps one sample per bin, the mean keeps the
+    information of all of them (its noise falls as 1 / sqrt(count), so a fit weights each
+    bin by sqrt(count)): a rest logged at 0.1 s for 60 s holds 600 fast samples, of which
+    decimation to 600 points over 4.5 decades keeps ~250 (tau1 uncertain by 2.6 % instead
+    of 1.9 % at 40 degC on the known-truth cell).  A bin spans ~1.7 % of its time, so the
+    mean of an exponential over it is its value at the mean time within ~1e-4 relative."""
+    n = len(t)
+    if n <= max_points:
+        return np.asarray(t, float), np.asarray(v, float), np.ones(n)
+    starts = log_decimate(t, max_points)
+    counts = np.diff(np.append(starts, n)).astype(float)
+    return np.add.reduceat(t, starts) / counts, np.add.reduceat(v, starts) / counts, counts
+
+
 def _warm_values(warm_start, n_rc: int):
     if warm_start is None:
         return None
