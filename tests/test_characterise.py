@@ -6,9 +6,9 @@ test and through HPPC at 0, 25 and 40 degC with cycler-like logging, noise and
 quantisation, WRITTEN as real Arbin CSV exports (Maccor for one test) and
 characterised from the files.  Recovered vs true:
 
-capacity 0.5 %, OCV 2 mV above SOC 0.25; paper test (issue 12's limits): R0 3 %,
-R1 5 %, tau1 5 %, R2 10 %, tau2 5 %, Ea 2 %; HPPC: R0 3 %, R1 and tau1 10 %, R2 and
-tau2 25 %, Ea 10 %.
+capacity 0.5 %, OCV 2 mV above SOC 0.25; paper test and HPPC (issue 12's limits):
+R0 3 %, R1 5 %, tau1 5 %, R2 10 %, tau2 5 %, Ea 2 % (both logged 0.1 s for 60 s after
+each edge, :data:`PAPER_LOGGING`).
 """
 from __future__ import annotations
 
@@ -55,7 +55,7 @@ def _files(tmp_path_factory, cell, gen, name):
 #: the two rests at a SOC (merged by inverse variance), and the worst of ~10 SOC levels
 #: exceeds 5 % in two of five noise draws tried (seeds 0-4: 8.0, 5.6, 2.9, 3.9, 3.6 %) with
 #: an unbiased fit (noiseless: -0.1..-0.3 %); with 60 s the bound is 1.9 % per rest (seeds
-#: 0-3 at 40 degC: 2.3, 1.9, 1.9, 3.5 %).
+#: 0-3 at 40 degC: worst 2.5, 2.4, 1.8, 2.1 %).
 PAPER_LOGGING = syn.LoggingConfig(fast_window_s=60.0)
 
 
@@ -68,7 +68,11 @@ def paper(tmp_path_factory, cell):
 
 @pytest.fixture(scope="module")
 def hppc(tmp_path_factory, cell):
-    return characterise(_files(tmp_path_factory, cell, syn.hppc_test, "hppc"))
+    # logged as the paper test (PAPER_LOGGING): its one 1 h rest per SOC with the 10 s fast
+    # window left tau1 7.3 % off at 40 degC (SOC 0.8)
+    def gen(c, T):
+        return syn.hppc_test(c, T, logging=PAPER_LOGGING)
+    return characterise(_files(tmp_path_factory, cell, gen, "hppc"))
 
 
 def _ocv_tol(T):
@@ -107,7 +111,7 @@ def test_paper_test_recovers_the_cell(paper, cell):
             assert err.max() < _ocv_tol(t.temperature_C), (t.label, c, err.max())
         assert np.median(tab["hysteresis_mV"] - tru["hysteresis_V"] * 1e3) == pytest.approx(0, abs=1.0)
         # issue 12's limits: R0 3 %, tau1 5 %, tau2 5 % at every temperature and SOC
-        # (measured 2.4 / 3.9 / 3.2 % worst); R1 measured <= 2.3 %, R2 <= 5.0 %
+        # (worst measured 2.4 / 3.0 / 2.7 %); R1 measured <= 1.4 %, R2 <= 4.9 %
         assert _rel(tab["r0_ohm"], tru["r0_ohm"]).max() < 0.03, t.label
         assert _rel(tab["r1_ohm"], tru["r1_ohm"]).max() < 0.05, t.label
         assert _rel(tab["tau1_s"], tru["tau1_s"]).max() < 0.05, t.label
@@ -151,18 +155,21 @@ def test_hppc_recovers_the_cell(hppc, cell):
         assert err.max() < 3e-3, (t.label, err.max())
         assert (tab["ocv_branch_derived"] == "charge").all()
         assert tab["hysteresis_mV"].isna().all()
+        # issue 12's limits (worst measured R0 2.3 %, tau1 1.3 / 3.3 / 3.7 %, tau2 2.1 %;
+        # R1 1.4 %, R2 3.9 %)
         assert _rel(tab["r0_ohm"], tru["r0_ohm"]).max() < 0.03, t.label
-        assert _rel(tab["r1_ohm"], tru["r1_ohm"]).max() < 0.10, t.label
-        assert _rel(tab["tau1_s"], tru["tau1_s"]).max() < 0.10, t.label
-        assert _rel(tab["r2_ohm"], tru["r2_ohm"]).max() < 0.25, t.label
-        assert _rel(tab["tau2_s"], tru["tau2_s"]).max() < 0.25, t.label
+        assert _rel(tab["r1_ohm"], tru["r1_ohm"]).max() < 0.05, t.label
+        assert _rel(tab["tau1_s"], tru["tau1_s"]).max() < 0.05, t.label
+        assert _rel(tab["r2_ohm"], tru["r2_ohm"]).max() < 0.10, t.label
+        assert _rel(tab["tau2_s"], tru["tau2_s"]).max() < 0.05, t.label
         # the 40 s rests after the 10 s pulses cannot resolve tau2: those fits hit bounds,
         # are left out of the table, and say so
         assert any("at a bound" in f for f in t.flags)
         pulses = r.pulses(t.temperature_C)
         assert set(pulses["method"]) >= {"lmfit"}
     for e in ("r0", "r1", "r2"):
-        assert r.activation_energy(e).ea_J_per_mol == pytest.approx(cell.ea_J_per_mol[e], rel=0.10), e
+        # issue 12: Ea within 2 % (measured -0.5 / -1.3 / +0.0 %)
+        assert r.activation_energy(e).ea_J_per_mol == pytest.approx(cell.ea_J_per_mol[e], rel=0.02), e
     assert (r.validation["rmse_mV"] < 10).all(), r.validation        # measured 7.6 / 3.8 / 3.5 mV
 
 

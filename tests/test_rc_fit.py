@@ -90,6 +90,45 @@ def test_warm_start_and_decimation():
     assert np.all(np.diff(t[idx]) > 0)
 
 
+def test_log_bin_keeps_every_sample_in_its_mean():
+    from cyclerkit.characterisation.rc_result import log_bin
+    rng = np.random.default_rng(5)
+    t = np.r_[np.arange(0.1, 60, 0.1), np.arange(60, 3600, 10.0)]
+    v = rng.normal(size=t.size)
+    tb, vb, n = log_bin(t, v, 300)
+    assert len(tb) <= 302 and n.sum() == t.size and np.all(np.diff(tb) > 0)
+    # bin means: the counts' weighted sums are the samples' sums
+    assert np.sum(n * vb) == pytest.approx(v.sum()) and np.sum(n * tb) == pytest.approx(t.sum())
+    assert n[0] == 1 and n.max() > 1                        # single samples early, averages later
+    t2, v2, n2 = log_bin(t[:100], v[:100], 300)             # few samples: all kept as they are
+    assert np.array_equal(t2, t[:100]) and np.array_equal(v2, v[:100]) and (n2 == 1).all()
+
+
+def test_relaxation_fit_uses_the_information_of_every_sample():
+    # a rest logged 0.1 s for 60 s, then 10 s: 954 samples, more than max_points; the fit's
+    # tau1 standard error is the Cramer-Rao bound of all samples (keeping one sample per
+    # log bin instead dropped ~350 of the 600 fast ones: ~35 % larger error)
+    t = np.r_[np.arange(0.1, 60, 0.1), np.arange(60, 3600, 10.0)]
+    I, tp, r, tau, sigma = -1.5, 720.0, [0.0056, 0.0076], [18.5, 325.0], 0.3e-3
+    v0 = _relaxation(t, I, tp, 3.9, r, tau)
+    cols = [np.ones_like(t)]
+    for rk, tk in zip(r, tau):
+        g = I * rk * (1 - np.exp(-tp / tk))
+        cols += [(1 - np.exp(-tp / tk)) * I * np.exp(-t / tk),
+                 g * np.exp(-t / tk) * t / tk ** 2 - I * rk * np.exp(-tp / tk) * tp / tk ** 2 * np.exp(-t / tk)]
+    J = np.column_stack(cols)
+    crb = np.sqrt(np.linalg.inv(J.T @ J)[2, 2]) * sigma
+    rng = np.random.default_rng(11)
+    z = []
+    for _ in range(6):
+        v = v0 + rng.normal(0, sigma, t.size)
+        fit = fit_relaxation(t, v, current_A=I, pulse_duration_s=tp, n_rc=2, t_edge_s=0.0, max_points=600)
+        assert fit.success and fit.n_points <= 602
+        assert fit.stderr["tau1"] == pytest.approx(crb, rel=0.15)
+        z.append((fit.tau_s[0] - tau[0]) / fit.stderr["tau1"])
+    assert np.max(np.abs(z)) < 3.5 and abs(np.mean(z)) < 1.5
+
+
 def test_pulse_rest_fit_on_exact_ecm_response():
     # whole pulse + rest (exact ZOH ECM), OCV moving linearly with charge
     dt = 1.0
