@@ -6,7 +6,7 @@ standard errors, quality figures and bound flags, and prints an lmfit-style
 those fields: which parameters sit at a bound (:func:`_at_bound`), the pairs
 ordered by increasing time constant (:func:`_sorted_pairs`,
 :func:`_rename_bounds`), and the time-log decimation of a relaxation
-(:func:`log_decimate`) both fits use.
+(:func:`log_decimate`) both fits use, or its binning (:func:`log_bin`, the relaxation fit).
 """
 from __future__ import annotations
 
@@ -47,7 +47,7 @@ class RelaxationFit:
     success : bool
         Converged, covariance available, no parameter at a bound.
     aic, bic : float
-        lmfit's information criteria on the decimated points.
+        lmfit's information criteria on the decimated points (relaxation fit: the log bins).
     message : str
     r0_ohm : float or None
         Series resistance (pulse + rest fit only).
@@ -96,7 +96,7 @@ class RelaxationFit:
 
         lines = [f"[[{self.method} fit, {self.n_rc} RC pair(s)]]",
                  f"    status     : {'OK' if self.success else 'NOT RELIABLE'} - {self.message}",
-                 f"    points     : {self.n_points} fitted (decimated), sampling {self.dt_s:.3g} s after the edge",
+                 f"    points     : {self.n_points} fitted (decimated / log bins), sampling {self.dt_s:.3g} s after the edge",
                  f"    tau bounds : {self.tau_bounds_s[0]:.4g} .. {self.tau_bounds_s[1]:.4g} s",
                  f"    RMSE       : {self.rmse_mV:.4f} mV;  AIC {self.aic:.2f}  BIC {self.bic:.2f}",
                  "[[Variables]]",
