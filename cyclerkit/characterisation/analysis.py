@@ -195,8 +195,9 @@ def html_table(caption: str, rows: list[tuple[str, str]]) -> str:
 def fits_table(test: TestAnalysis) -> pd.DataFrame:
     """The lmfit RC fits of *test*: one row per rest with ``temperature_C`` (the test's, degC),
     ``soc``, ``branch`` (direction of the pulse), ``step`` (the rest), the fitted values and
-    ``has_report`` (a :meth:`TestAnalysis.fit_report` is available); the temperature of the
-    cell during the rest, where measured, is ``point_temperature_C``."""
+    ``has_report`` (a :meth:`TestAnalysis.fit_report` is available); the cell temperature
+    R1 was measured at (over the pulse before the rest, weighted by the pair's memory), where
+    measured and corrected for, is ``point_temperature_C`` (R2's ``temperature_r2_C``)."""
     f = test.rc_fits
     if f is None or not len(f):
         return pd.DataFrame(columns=["temperature_C", "soc", "branch", "step", "has_report"])
