@@ -6,7 +6,7 @@ standard errors, quality figures and bound flags, and prints an lmfit-style
 those fields: which parameters sit at a bound (:func:`_at_bound`), the pairs
 ordered by increasing time constant (:func:`_sorted_pairs`,
 :func:`_rename_bounds`), and the time-log decimation of a relaxation
-(:func:`log_decimate`) both fits use.
+(:func:`log_decimate`) both fits use, or its binning (:func:`log_bin`, the relaxation fit).
 """
 from __future__ import annotations
 
@@ -47,7 +47,7 @@ class RelaxationFit:
     success : bool
         Converged, covariance available, no parameter at a bound.
     aic, bic : float
-        lmfit's information criteria on the decimated points.
+        lmfit's information criteria on the decimated points (relaxation fit: the log bins).
     message : str
     r0_ohm : float or None
         Series resistance (pulse + rest fit only).
@@ -96,7 +96,7 @@ class RelaxationFit:
 
         lines = [f"[[{self.method} fit, {self.n_rc} RC pair(s)]]",
                  f"    status     : {'OK' if self.success else 'NOT RELIABLE'} - {self.message}",
-                 f"    points     : {self.n_points} fitted (decimated), sampling {self.dt_s:.3g} s after the edge",
+                 f"    points     : {self.n_points} fitted (decimated / log bins), sampling {self.dt_s:.3g} s after the edge",
                  f"    tau bounds : {self.tau_bounds_s[0]:.4g} .. {self.tau_bounds_s[1]:.4g} s",
                  f"    RMSE       : {self.rmse_mV:.4f} mV;  AIC {self.aic:.2f}  BIC {self.bic:.2f}",
                  "[[Variables]]",
@@ -131,6 +131,24 @@ def log_decimate(t: np.ndarray, max_points: int) -> np.ndarray:
     idx = np.searchsorted(t, targets)
     idx = np.unique(np.concatenate(([0], np.clip(idx, 0, n - 1), [n - 1])))
     return idx
+
+
+def log_bin(t: np.ndarray, v: np.ndarray, max_points: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Samples of increasing *t* (>= 0) averaged in at most ``max_points`` bins log-spaced in
+    time: bin mean time, mean value and sample count (every sample kept when there are few).
+
+    Unlike :func:`log_decimate`, which keeps one sample per bin, the mean keeps the
+    information of all of them (its noise falls as 1 / sqrt(count), so a fit weights each
+    bin by sqrt(count)): a rest logged at 0.1 s for 60 s holds 600 fast samples, of which
+    decimation to 600 points over 4.5 decades keeps ~250 (tau1 uncertain by 2.6 % instead
+    of 1.9 % at 40 degC on the known-truth cell).  A bin spans ~1.7 % of its time, so the
+    mean of an exponential over it is its value at the mean time within ~1e-4 relative."""
+    n = len(t)
+    if n <= max_points:
+        return np.asarray(t, float), np.asarray(v, float), np.ones(n)
+    starts = log_decimate(t, max_points)
+    counts = np.diff(np.append(starts, n)).astype(float)
+    return np.add.reduceat(t, starts) / counts, np.add.reduceat(v, starts) / counts, counts
 
 
 def _warm_values(warm_start, n_rc: int):
