@@ -68,15 +68,20 @@ def sniff_decimal(sample: bytes, delimiter: str) -> str:
 
 
 def read_body(body: Body, sample: bytes, names: list[str], mapping: dict, layout: Layout, delimiter: str,
-              first_line: int, encoding: str, line_numbers, headers: list[str], *, ascii_head: bool = True):
+              first_line: int, encoding: str, line_numbers, headers: list[str], *, ascii_head: bool = True,
+              prefetch=None):
     """Read the mapped columns of *body*.
+
+    *prefetch* (a callable) is started in a thread while polars parses a
+    large body (the GIL is free then): the caller's next import.
 
     Returns
     -------
     (pyarrow.Table, list of warnings, row -> file line callable)
     """
     try:
-        return _read(body, sample, names, mapping, delimiter, first_line, encoding, line_numbers, headers)
+        return _read(body, sample, names, mapping, delimiter, first_line, encoding, line_numbers, headers,
+                     prefetch=prefetch)
     except _NotUtf8:
         pass
     fixed, warnings = repair_utf8(body.bytes, first_line, line_numbers, layout, ascii_head)
@@ -144,7 +149,7 @@ def _is_utf8_error(exc: Exception) -> bool:
     return "UTF8" in msg or "UTF-8" in msg or "utf8" in msg
 
 
-def _read(body: Body, sample, names, mapping, delimiter, first_line, encoding, line_numbers, headers):
+def _read(body: Body, sample, names, mapping, delimiter, first_line, encoding, line_numbers, headers, prefetch=None):
     include = [names[i] for i, _, _ in mapping.values()]
     types = {}
     for target, (idx, _, spec) in mapping.items():
@@ -177,7 +182,7 @@ def _read(body: Body, sample, names, mapping, delimiter, first_line, encoding, l
     encoded = frozenset(names[i] for t, (i, _, spec) in mapping.items() if t == "_state" and spec.kind == "str")
     views = frozenset(names[i] for i, _, spec in mapping.values() if spec.kind == "duration")
     counters = frozenset(names[i] for t, (i, _, _) in mapping.items() if t in COUNTERS)
-    table = read_fast(body, sample, names, include, types, delimiter, NULLS, encoded, views, counters) \
+    table = read_fast(body, sample, names, include, types, delimiter, NULLS, encoded, views, counters, prefetch) \
         if quote is False and decimal == "." and line_numbers is None and encoding.startswith("utf") else None
     undecodable: list[BaseException] = []
     try:

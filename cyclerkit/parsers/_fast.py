@@ -174,6 +174,14 @@ def _dictionary(pl, s, null_words: list[str], max_labels: int = 4096) -> pa.Dict
     return dictionary_codes(codes.to_arrow(), labels)
 
 
+def _quietly(job) -> None:
+    """Run *job*, a warm-up whose failure the caller meets again (and reports) when it does the work itself."""
+    try:
+        job()
+    except Exception:  # noqa: BLE001
+        pass
+
+
 def _int_like(text: str) -> bool:
     return text.isascii() and (text[1:] if text[:1] == "-" else text).isdigit()
 
@@ -187,7 +195,7 @@ def _polars_read(pl, src, pre: bytes, schema: dict, names: list[str], wanted: li
 
 def read_fast(body: Body, sample: bytes, names: list[str], include: list[str], types: dict, delimiter: str,
               nulls: list[str], encoded: frozenset = frozenset(), views: frozenset = frozenset(),
-              counters: frozenset = frozenset()) -> pa.Table | None:
+              counters: frozenset = frozenset(), prefetch=None) -> pa.Table | None:
     """The *include* columns of *body* as pyarrow's reader would give them
     (``float64`` and ``string`` columns named as in *names*), or None where
     polars cannot be shown to give the same (the caller reads the body
@@ -205,21 +213,24 @@ def read_fast(body: Body, sample: bytes, names: list[str], include: list[str], t
     integers about twice as fast as decimals - and handed on as the same
     ``int64`` values the record makes of them (``float64`` with NaN where a
     cell is empty); a cell that is not an integer makes polars read them as
-    decimals after all."""
+    decimals after all.
+
+    *prefetch*, a callable, runs in a thread of its own while polars parses
+    (the caller's next import: ``pyarrow.parquet`` for ``convert``)."""
     src = body.source
     if (src.in_memory or not body.plain or len(delimiter) != 1 or delimiter in "\r\n\"" or not names
             or src.size - body.offset < FAST_MIN_BYTES):
         return None
     nf = len(names)
     canary = names[-1]
+    canary_numeric = canary in types and types[canary] == pa.float64()
     if canary not in types:
-        # the last column shows that no row is short: read as a number where it holds numbers; an
-        # unmapped text column (Maccor's DPt Time) would cost polars more strings than its faster parse
-        # saves: pyarrow's reader then reads the body
+        # the last column shows that no row is short: read as a number where the sample holds numbers,
+        # else as text (Maccor's DPt Time: its strings are built and dropped, still cheaper than
+        # pyarrow's slower parse and the joining of its many chunks)
         first = [ln.rstrip(b"\r").split(delimiter.encode()) for ln in sample.split(b"\n")[:50] if ln.strip()]
         cells = [f[-1].decode("utf-8", "replace") for f in first[:-1] if len(f) == nf]
-        if not (cells and all(_float_like(c) for c in cells)):
-            return None
+        canary_numeric = bool(cells) and all(_float_like(c) for c in cells)
     pl = _polars()
     if pl is None:
         return None
@@ -227,7 +238,7 @@ def read_fast(body: Body, sample: bytes, names: list[str], include: list[str], t
     if body.offset and not pre.endswith(b"\n"):
         return None  # a byte-order mark before the first data row of a header-less file
     schema = {name: pl.Float64 if types.get(name) == pa.float64() else pl.String for name in names}
-    schema[canary] = schema[canary] if canary in types else pl.Float64
+    schema[canary] = pl.Float64 if canary_numeric else schema[canary]
     wanted = list(dict.fromkeys(include + [canary]))
     rows = [ln.rstrip(b"\r").split(delimiter.encode()) for ln in sample.split(b"\n")[:50] if ln.strip()][:-1]
     as_int = {name for name in counters if schema.get(name) == pl.Float64 and rows and all(
@@ -235,6 +246,8 @@ def read_fast(body: Body, sample: bytes, names: list[str], include: list[str], t
     scan = _Scan(src.path, body.offset, ord(delimiter))
     worker = threading.Thread(target=scan.run, name="cyclerkit-scan", daemon=True)
     worker.start()
+    if prefetch is not None:
+        threading.Thread(target=_quietly, args=(prefetch,), name="cyclerkit-prefetch", daemon=True).start()
     try:
         # no null_values: matching 13 null words on every field costs polars half its read time.  A
         # number column then fails on a null word (the safe path reads it) except for nan/NaN (NaN

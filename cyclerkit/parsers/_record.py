@@ -22,7 +22,8 @@ from ._arrow import dictionary, from_numpy
 from ._durations import hms_seconds
 from ._layout import Column, Layout
 from ._sanity import check_values
-from ._sign import apply_sign, encode_text, step_type_from_states
+from ._sign import THREAD_MIN_ROWS, Response, apply_sign, encode_text, step_type_from_states
+from ._threads import run_all
 
 #: Canonical targets whose values are plain numbers converted by quantity.
 _NUMERIC_KINDS = {"float", "int"}
@@ -288,10 +289,23 @@ def build_record(cols: dict[str, SourceColumn], layout: Layout, meta: RecordMeta
         if consume:
             sc.values = None  # the source array is released as soon as it is converted
 
+    # the voltage response (sign evidence) is counted in a worker thread while the rest is built
+    response = None
+    if "voltage_volt" in out and "current_ampere" in out:
+        out["voltage_volt"] = np.asarray(out["voltage_volt"], dtype="float64")
+        out["current_ampere"] = np.asarray(out["current_ampere"], dtype="float64")
+        response = Response(out["voltage_volt"], out["current_ampere"])
+
     # durations ------------------------------------------------------------------
+    durations = [t for t, sc in cols.items() if sc.spec.kind == "duration"]
+    if len(durations) > 1 and min(len(cols[t].values) for t in durations) >= THREAD_MIN_ROWS:
+        # Neware's step and total time: parsed side by side
+        parsed = dict(zip(durations, run_all([lambda sc=cols[t]: parse_duration(sc.values) for t in durations])))
+    else:
+        parsed = {}
     for target, sc in cols.items():
         if sc.spec.kind == "duration":
-            out[target] = parse_duration(sc.values)
+            out[target] = parsed.pop(target) if target in parsed else parse_duration(sc.values)
             if consume:
                 sc.values = None
             meta.column_map[target] = sc.header
@@ -345,7 +359,7 @@ def build_record(cols: dict[str, SourceColumn], layout: Layout, meta: RecordMeta
     cur_sc = cols["current_ampere"]
     out["current_ampere"] = apply_sign(np.asarray(out["current_ampere"], dtype="float64"), states, layout,
                                        meta, cur_sc.header, state_header, override=sign,
-                                       voltage=np.asarray(out["voltage_volt"], dtype="float64"))
+                                       voltage=np.asarray(out["voltage_volt"], dtype="float64"), response=response)
     code = meta.extra.pop("_state_code", None)
     if code is not None and "step_type" not in cols:
         out["step_type"] = step_type_from_states(code)
@@ -383,6 +397,8 @@ def build_record(cols: dict[str, SourceColumn], layout: Layout, meta: RecordMeta
         if key is not None:
             arrays["step_count"] = step_count_from(np.asarray(key))
     check_values(arrays, meta, line_of, unlabelled)
+    if response is not None:
+        response.finish()
     return table_from_arrays(_as_arrow(arrays)) if as_table else frame_from_arrays(arrays)
 
 

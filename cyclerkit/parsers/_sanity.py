@@ -26,6 +26,24 @@ MAX_TEST_S = 10 * 365.25 * 86400
 MAX_GAP_S = 86400.0
 
 
+def median(x: np.ndarray) -> float:
+    """``np.median`` of a 1-D float array, the same value, without the import
+    of ``numpy.ma`` (~35 ms of a conversion's run) that ``np.median`` makes to
+    check for NaN: NaN sorts last, so the partition's last element shows it."""
+    x = np.asarray(x, dtype="float64")
+    n = len(x)
+    if n == 0:
+        return float(np.median(x))
+    half = n // 2
+    kth = [half - 1, half, n - 1] if n % 2 == 0 else [half, n - 1]
+    part = np.partition(x, kth)
+    if np.isnan(part[-1]):
+        return float("nan")
+    # np.median takes the mean of the middle pair (or element): a sum from 0.0 (so -0.0 becomes 0.0), halved
+    zero = np.float64(0.0)
+    return float((zero + part[half - 1] + part[half]) / 2.0) if n % 2 == 0 else float(zero + part[half])
+
+
 def _first(mask: np.ndarray) -> int:
     return int(np.flatnonzero(mask)[0])
 
@@ -51,7 +69,7 @@ def check_values(arrays: dict, meta: RecordMetadata, line_of: Callable[[int], in
     hdr_v = meta.column_map.get("voltage_volt", "voltage")
     finite = np.isfinite(v)
     if finite.any():
-        med = float(np.median(np.abs(v[finite][:: max(1, finite.sum() // 100_000)])))
+        med = median(np.abs(v[finite][:: max(1, finite.sum() // 100_000)]))
         if med > 100.0 and "voltage_volt" in unlabelled:
             arrays["voltage_volt"] = v / 1000.0
             meta.conversions.append(f"'{hdr_v}' has no unit in its header and holds millivolts: divided by 1000")

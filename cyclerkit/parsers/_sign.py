@@ -21,6 +21,7 @@ so ``cyclerkit info`` can show why.
 from __future__ import annotations
 
 import re
+import threading
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -29,6 +30,7 @@ import pyarrow as pa
 from ..schema import RecordMetadata
 from ._arrow import dictionary, to_numpy
 from ._layout import Layout, StateSign
+from ._sanity import median
 
 #: The user's override values.
 SIGN_CHOICES = ("charge-positive", "discharge-positive")
@@ -164,12 +166,12 @@ def voltage_response(voltage_V: np.ndarray, current_A: np.ndarray) -> SignEviden
     di = np.diff(i)
     steady = np.abs(di) < thr
     dv_all = np.abs(np.diff(v))
-    noise = float(np.median(dv_all[steady])) if steady.any() else 0.0
+    noise = median(dv_all[steady]) if steady.any() else 0.0
     # 5x the typical sample-to-sample change of steady stretches: noise alone
     # crosses it on fewer than 1 in 1000 edges
     vthr = 5.0 * noise
     if 1e-4 * max(float(np.max(np.abs(v))), 1e-9) > vthr:  # else the median below cannot win (it is <= the max)
-        vthr = max(vthr, 1e-4 * max(float(np.median(np.abs(v))), 1e-9))
+        vthr = max(vthr, 1e-4 * max(median(np.abs(v)), 1e-9))
     k = np.flatnonzero(np.abs(di) > thr) + 1  # the current changed between k-1 and k
     if k.size:
         nxt = np.minimum(k + 1, n - 1)
@@ -196,29 +198,123 @@ def voltage_response(voltage_V: np.ndarray, current_A: np.ndarray) -> SignEviden
     return ev
 
 
-def _record(meta: RecordMetadata, rule: str, evidence: SignEvidence | None, **more) -> None:
+def _record(meta: RecordMetadata, rule: str, evidence, **more) -> None:
     entry = {"rule": rule, **more}
-    if evidence is not None:
+    if isinstance(evidence, _Pending):
+        evidence.entry = entry  # filled in when the worker's evidence is asked for
+    elif evidence is not None:
         entry["voltage_response"] = evidence.to_dict()
     meta.extra["current_sign"] = entry
 
 
-def _check(meta: RecordMetadata, out: np.ndarray, voltage: np.ndarray | None, what: str) -> SignEvidence | None:
-    """Voltage-response check of a current already signed by a rule; a strong
-    contradiction is a warning (the rule is kept)."""
-    if voltage is None:
-        return None
-    ev = voltage_response(voltage, out)
+#: Rows from which the voltage response is counted in a worker thread.
+THREAD_MIN_ROWS = 200_000
+
+
+class Response:
+    """:func:`voltage_response` of the source current, counted in a worker
+    thread while the rest of the record is built (numpy releases the GIL on
+    large arrays: the second core does it).  The evidence for the current as
+    finally signed is the same count, with the roles swapped where the
+    current was negated (every threshold of the count depends on ``|I|``
+    only).  Small records are counted in the calling thread."""
+
+    def __init__(self, voltage_V: np.ndarray, current_A: np.ndarray):
+        self._voltage, self._current = voltage_V, current_A
+        self._result: SignEvidence | None = None
+        self._error: BaseException | None = None
+        self._pending: list[_Pending] = []
+        self._thread = None
+        if min(len(voltage_V), len(current_A)) >= THREAD_MIN_ROWS:
+            self._thread = threading.Thread(target=self._run, name="cyclerkit-sign", daemon=True)
+            self._thread.start()
+
+    def _run(self) -> None:
+        try:
+            self._result = voltage_response(self._voltage, self._current)
+        except BaseException as exc:  # noqa: BLE001 - raised again in the caller's thread by result()
+            self._error = exc
+
+    def matches(self, voltage: np.ndarray | None, out: np.ndarray) -> int:
+        """+1 when *out* is the counted current, -1 when it is its negation, 0 otherwise."""
+        if voltage is not self._voltage:
+            return 0
+        if out is self._current:
+            return 1
+        return -1 if getattr(self, "_negated", None) is out else 0
+
+    def negated(self) -> np.ndarray:
+        """``-current``, remembered so that the evidence for it is the swapped count."""
+        out = -self._current
+        self._negated = out
+        return out
+
+    def result(self, sign: int = 1) -> SignEvidence:
+        if self._thread is not None:
+            self._thread.join()
+            self._thread = None
+        elif self._result is None and self._error is None:
+            self._run()
+        if self._error is not None:
+            raise self._error
+        return self._result if sign > 0 else self._result.flipped()
+
+    def defer(self, meta: RecordMetadata, sign: int, what: str) -> "_Pending":
+        pending = _Pending(meta, sign, what, len(meta.warnings))
+        self._pending.append(pending)
+        return pending
+
+    def finish(self) -> None:
+        """Complete the deferred checks: their evidence in ``meta.extra`` and
+        their warning at the place it would have had without the thread."""
+        for pending in self._pending:
+            ev = self.result(pending.sign)
+            msg = _contradiction(ev, pending.what)
+            if msg is not None and msg not in pending.meta.warnings:
+                pending.meta.warnings.insert(pending.at, msg)
+            if pending.entry is not None:
+                pending.entry["voltage_response"] = ev.to_dict()
+        self._pending.clear()
+
+
+@dataclass
+class _Pending:
+    meta: RecordMetadata
+    sign: int
+    what: str
+    at: int
+    entry: dict | None = None
+
+
+def _contradiction(ev: SignEvidence, what: str) -> str | None:
     n = ev.agree + ev.against
     if n >= MIN_OBSERVATIONS and ev.against >= 0.9 * n:
-        meta.warn(f"the current sign from {what} contradicts the voltage response ({ev.text()}): check the sign "
-                  "(override with --sign charge-positive|discharge-positive)")
+        return (f"the current sign from {what} contradicts the voltage response ({ev.text()}): check the sign "
+                "(override with --sign charge-positive|discharge-positive)")
+    return None
+
+
+def _check(meta: RecordMetadata, out: np.ndarray, voltage: np.ndarray | None, what: str,
+           response: Response | None = None):
+    """Voltage-response check of a current already signed by a rule; a strong
+    contradiction is a warning (the rule is kept).  With a *response*
+    counting this current (or its negation) in a worker thread, the check is
+    completed by :meth:`Response.finish`."""
+    if voltage is None:
+        return None
+    sign = response.matches(voltage, out) if response is not None else 0
+    if sign:
+        return response.defer(meta, sign, what)
+    ev = voltage_response(voltage, out)
+    msg = _contradiction(ev, what)
+    if msg is not None:
+        meta.warn(msg)
     return ev
 
 
 def apply_sign(current: np.ndarray, states, layout: Layout, meta: RecordMetadata, header: str,
                state_header: str | None, *, voltage: np.ndarray | None = None,
-               override: str | None = None) -> np.ndarray:
+               override: str | None = None, response: Response | None = None) -> np.ndarray:
     """Return the current with + = charge (see the module docstring).
 
     Parameters
@@ -232,33 +328,44 @@ def apply_sign(current: np.ndarray, states, layout: Layout, meta: RecordMetadata
     override
         ``"charge-positive"`` or ``"discharge-positive"``: the user says how
         the source is signed.
+    response
+        The voltage response of (*voltage*, *current*) being counted in a
+        worker thread; the checks it serves are completed by
+        :meth:`Response.finish` (call it before using *meta*).
     """
+    if response is not None and response.matches(voltage, current) != 1:
+        response = None
+    neg = response.negated if response is not None else (lambda: -current)
     if override is not None:
-        out = current if override == "charge-positive" else -current
+        out = current if override == "charge-positive" else neg()
         meta.source_current_sign = f"set by the user: source is {override.replace('-', ' ')} ('{header}')"
         if override == "discharge-positive":
             meta.conversions.append("current negated (--sign discharge-positive)")
-        ev = _check(meta, out, voltage, f"--sign {override}")
+        ev = _check(meta, out, voltage, f"--sign {override}", response)
         _record(meta, f"--sign {override}", ev)
         return out
     if layout.sign is not None and states is not None:
-        return _by_states(current, states, layout, meta, state_header, voltage)
+        return _by_states(current, states, layout, meta, state_header, voltage, response, neg)
     if layout.current_positive == "infer":
-        return _inferred(current, voltage, meta, header)
+        return _inferred(current, voltage, meta, header, response)
     if layout.current_positive == "discharge":
         meta.source_current_sign = f"signed, positive = discharge ('{header}')"
         meta.conversions.append("current negated (source is positive on discharge)")
-        out = -current
+        out = neg()
     else:
         meta.source_current_sign = f"signed, positive = charge ('{header}')"
         out = current
-    ev = _check(meta, out, voltage, f"the {layout.vendor} convention")
+    ev = _check(meta, out, voltage, f"the {layout.vendor} convention", response)
     _record(meta, f"{layout.vendor} convention: positive = {layout.current_positive}", ev)
     return out
 
 
-def _inferred(current: np.ndarray, voltage: np.ndarray | None, meta: RecordMetadata, header: str) -> np.ndarray:
-    ev = voltage_response(voltage, current) if voltage is not None else SignEvidence()
+def _inferred(current: np.ndarray, voltage: np.ndarray | None, meta: RecordMetadata, header: str,
+              response: Response | None = None) -> np.ndarray:
+    if voltage is None:
+        ev = SignEvidence()
+    else:
+        ev = response.result() if response is not None else voltage_response(voltage, current)
     decision = ev.decision
     if decision == "charge":
         meta.source_current_sign = f"inferred from the voltage response: positive = charge ('{header}')"
@@ -282,7 +389,8 @@ def _inferred(current: np.ndarray, voltage: np.ndarray | None, meta: RecordMetad
     return out
 
 
-def _by_states(current, states, layout: Layout, meta: RecordMetadata, state_header, voltage) -> np.ndarray:
+def _by_states(current, states, layout: Layout, meta: RecordMetadata, state_header, voltage, response=None,
+               neg=None) -> np.ndarray:
     code, mapping = state_codes(states, layout.sign)
     meta.extra["_state_code"] = code
     loaded = np.abs(current) > 0
@@ -298,14 +406,15 @@ def _by_states(current, states, layout: Layout, meta: RecordMetadata, state_head
     if (n_c + n_d) and has_negative and agree >= 0.99 * (n_c + n_d):
         meta.source_current_sign = (f"signed, positive = charge, consistent with state column "
                                     f"'{state_header}' ({agree}/{n_c + n_d} loaded rows)")
-        _record(meta, f"state column '{state_header}'", _check(meta, current, voltage, f"'{state_header}'"),
-                **evidence)
+        _record(meta, f"state column '{state_header}'", _check(meta, current, voltage, f"'{state_header}'",
+                                                               response), **evidence)
         return current
     if (n_c + n_d) and has_negative and inverted >= 0.99 * (n_c + n_d):
         meta.source_current_sign = f"signed, positive = discharge (state column '{state_header}' decides)"
         meta.conversions.append(f"current negated: '{state_header}' shows the source is positive on discharge")
-        out = -current
-        _record(meta, f"state column '{state_header}'", _check(meta, out, voltage, f"'{state_header}'"), **evidence)
+        out = neg() if neg is not None else -current
+        _record(meta, f"state column '{state_header}'", _check(meta, out, voltage, f"'{state_header}'", response),
+                **evidence)
         return out
     sign = np.where(np.isnan(code), np.sign(current), code)
     out = np.abs(current) * np.where(sign == 0, 1.0, sign)
@@ -327,5 +436,5 @@ def _by_states(current, states, layout: Layout, meta: RecordMetadata, state_head
     return out
 
 
-__all__ = ["apply_sign", "voltage_response", "SignEvidence", "state_codes", "encode_text", "step_type_from_states",
+__all__ = ["apply_sign", "voltage_response", "Response", "SignEvidence", "state_codes", "encode_text", "step_type_from_states",
            "SIGN_CHOICES"]

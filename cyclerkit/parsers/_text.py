@@ -130,8 +130,10 @@ def read_delimited(path: str | Path, layout: Layout, *, tz: str = "UTC", head: H
             and body.plain and (layout.fixup is None or not layout.fixup_uses_clock))
     bulk = {t: v for t, v in mapping.items() if not (lazy and t == "_datetime")}
     ascii_head = head.raw.isascii()
+    # a conversion writes Parquet next: its import (~0.1 s) is made while polars parses, on the free core
     table, dropped, line_of = read_body(body, sample, names, bulk, layout, header.delimiter, first_line,
-                                        head.encoding, line_numbers, header.headers, ascii_head=ascii_head)
+                                        head.encoding, line_numbers, header.headers, ascii_head=ascii_head,
+                                        prefetch=_import_parquet if as_table else None)
     if lazy and not isinstance(line_of, LazyLineMapper):
         # the slow path removed rows (repeated headers, bad cells): a separate
         # read of the clock column would not line up with them
@@ -173,6 +175,10 @@ def read_delimited(path: str | Path, layout: Layout, *, tz: str = "UTC", head: H
     if dropped and any("truncated" in d for d in dropped):
         meta.extra["truncated"] = True
     return df, meta
+
+
+def _import_parquet() -> None:
+    import pyarrow.parquet  # noqa: F401
 
 
 def _numbers(arr) -> "np.ndarray":
