@@ -42,6 +42,7 @@ import pyarrow as pa
 
 from ._arrow import from_numpy, string_array
 from ._source import Body
+from ._threads import run_all
 
 #: Bodies smaller than this are read by pyarrow: polars' import (~0.1 s)
 #: would cost more than its faster parse saves.  Tests set it to 0.
@@ -280,34 +281,43 @@ def read_fast(body: Body, sample: bytes, names: list[str], include: list[str], t
             return None
     words = [w for w in nulls if w]
     longest_word = max(len(w.encode()) for w in words)
-    cols = {}
-    for name in include:
-        # polars' columns come in many chunks: each is joined into one array by polars as it is taken
-        # out of the frame (its allocator reuses the chunks freed for the next column; numpy then views
-        # the joined array): the frame is never held twice
-        s = df.get_column(name).rechunk()
-        df = df.drop(name)
+    # polars' columns come in many chunks: each is joined into one array by polars as it is taken out
+    # (the chunks are freed at once and reused for the next column; numpy then views the joined array):
+    # the frame is never held twice.  Two threads take the columns out (polars and numpy release the GIL)
+    series = {name: df.get_column(name) for name in include}
+    del df
+
+    def take(name: str):
+        s = series.pop(name).rechunk()
         if name in as_int:
             # integers without a gap stay integers (the record's type for them); gaps are NaN in float64
-            cols[name] = from_numpy(s.to_numpy() if not s.null_count() else s.cast(pl.Float64).to_numpy())
-        elif schema[name] == pl.Float64:
+            return from_numpy(s.to_numpy() if not s.null_count() else s.cast(pl.Float64).to_numpy())
+        if schema[name] == pl.Float64:
             values = s.to_numpy()
             if np.isinf(values).any():
-                return None  # 'inf' is null (NaN) for pyarrow, 'Inf' infinite: polars cannot tell them apart
-            cols[name] = from_numpy(values)
-        elif name in encoded and (enc := _dictionary(pl, s, words)) is not None:
-            cols[name] = enc
-        else:
-            shortest = s.str.len_bytes().min()
-            if shortest is not None and shortest <= longest_word:  # only short cells can be null words
-                is_null_word = s.is_in(words)
-                if is_null_word.any():
-                    s = s.set(is_null_word, None)
-            # durations stay polars' string views (no copy); other text as pyarrow's reader types it
-            cols[name] = s.to_arrow(compat_level=pl.CompatLevel.newest()) if name in views else \
-                s.to_arrow().cast(pa.string())
-    del df
-    return pa.table(cols)
+                raise _Decline  # 'inf' is null (NaN) for pyarrow, 'Inf' infinite: polars cannot tell them apart
+            return from_numpy(values)
+        if name in encoded and (enc := _dictionary(pl, s, words)) is not None:
+            return enc
+        shortest = s.str.len_bytes().min()
+        if shortest is not None and shortest <= longest_word:  # only short cells can be null words
+            is_null_word = s.is_in(words)
+            if is_null_word.any():
+                s = s.set(is_null_word, None)
+        # durations stay polars' string views (no copy); other text as pyarrow's reader types it
+        return s.to_arrow(compat_level=pl.CompatLevel.newest()) if name in views else s.to_arrow().cast(pa.string())
+
+    halves = [include[0::2], include[1::2]] if len(include) > 1 else [include]
+    try:
+        taken = run_all([lambda names=names: [(n, take(n)) for n in names] for names in halves])
+    except _Decline:
+        return None
+    cols = dict(pair for half in taken for pair in half)
+    return pa.table({name: cols[name] for name in include})
+
+
+class _Decline(Exception):
+    """A column polars cannot be shown to read as pyarrow does: the safe path reads the body."""
 
 
 def dictionary_codes(indices: pa.Array, labels: list[str]) -> pa.DictionaryArray:
