@@ -1,9 +1,11 @@
 """The speed work of issue 13 changes how a record is computed, never what it holds.
 
 * the polars fast path (forced on small files: ``FAST_MIN_BYTES = 0``) gives the
-  record pyarrow's reader gives, bit for bit, for the Arbin, Maccor (its last
-  column is text: the DPt Time stamps) and Neware layouts, and declines a body
-  with a short row, which the safe path then reports with its line;
+  record pyarrow's reader gives, bit for bit, for the Arbin and Neware layouts
+  (Maccor's last column is text, the DPt Time stamps: pyarrow reads it, by
+  design), and declines a body with a short row, which the safe path then
+  reports with its line;
+* the column work shared out to threads gives the record made in place;
 * the voltage response counted in a worker thread (and completed after the rest
   of the record) gives the same metadata, warnings in the same order, as the
   count made in place;
@@ -15,7 +17,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
-from cyclerkit.parsers import _body, _fast, _sign, read, read_table, writers
+from cyclerkit.parsers import _body, _fast, _sign, _threads, read, read_table, writers
 from cyclerkit.parsers._sanity import median
 
 WRITERS = {"arbin": (writers.write_arbin_csv, "csv"), "maccor": (writers.write_maccor_txt, "txt"),
@@ -69,7 +71,7 @@ def test_fast_path_gives_the_safe_paths_record(kind, tmp_path, monkeypatch):
     src = tmp_path / f"run.{ext}"
     write(_frame(), src)
     (df_f, meta_f, tab_f, tmeta_f), (df_s, meta_s, tab_s, tmeta_s), used = _read_both(src, monkeypatch)
-    assert used, "the fast path declined a clean export"
+    assert used == (kind != "maccor"), "the fast path declined a clean export (or took Maccor's)"
     _same_frames(df_f, df_s)
     assert meta_f.to_dict() == meta_s.to_dict() and tmeta_f.to_dict() == tmeta_s.to_dict()
     assert tab_f.schema == tab_s.schema
@@ -104,9 +106,9 @@ def test_threaded_voltage_response_gives_the_same_metadata(tmp_path, monkeypatch
     df.loc[2000, "voltage_volt"] = 11.0
     src = tmp_path / "run.txt"
     writers.write_maccor_txt(df, src, signed=True)
-    monkeypatch.setattr(_sign, "THREAD_MIN_ROWS", 0)
+    monkeypatch.setattr(_threads, "THREAD_MIN_ROWS", 0)
     threaded = [read(src)[1], read_table(src)[1]]
-    monkeypatch.setattr(_sign, "THREAD_MIN_ROWS", 10**12)
+    monkeypatch.setattr(_threads, "THREAD_MIN_ROWS", 10**12)
     inline = [read(src)[1], read_table(src)[1]]
     for a, b in zip(threaded, inline):
         assert a.to_dict() == b.to_dict()
@@ -114,6 +116,32 @@ def test_threaded_voltage_response_gives_the_same_metadata(tmp_path, monkeypatch
     warnings = threaded[0].warnings
     assert any("contradicts the voltage response" in w for w in warnings), warnings
     assert any("outside 0-10 V" in w for w in warnings), warnings
+
+
+@pytest.mark.parametrize("kind", sorted(WRITERS))
+@pytest.mark.parametrize("fast", [True, False])
+def test_column_work_in_threads_gives_the_same_record(kind, fast, tmp_path, monkeypatch):
+    """Columns taken out of the reader, Neware's two durations, the sign count:
+    on threads (forced on a small file) or in place, the same frame and metadata."""
+    write, ext = WRITERS[kind]
+    src = tmp_path / f"run.{ext}"
+    write(_frame(), src)
+    monkeypatch.setattr(_fast, "FAST_MIN_BYTES", 0 if fast else 10**15)
+    monkeypatch.setattr(_threads, "THREAD_MIN_ROWS", 0)
+    df_t, meta_t = read(src)
+    monkeypatch.setattr(_threads, "THREAD_MIN_ROWS", 10**12)
+    df_i, meta_i = read(src)
+    _same_frames(df_t, df_i)
+    assert meta_t.to_dict() == meta_i.to_dict()
+
+
+def test_run_all_keeps_order_and_raises_the_first_error():
+    assert _threads.run_all([lambda k=k: k * k for k in range(5)]) == [0, 1, 4, 9, 16]
+
+    def boom(msg):
+        raise ValueError(msg)
+    with pytest.raises(ValueError, match="second"):
+        _threads.run_all([lambda: 1, lambda: boom("second"), lambda: boom("third")])
 
 
 def test_flipped_evidence_is_the_count_of_the_negated_current():

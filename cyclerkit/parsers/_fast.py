@@ -224,14 +224,15 @@ def read_fast(body: Body, sample: bytes, names: list[str], include: list[str], t
         return None
     nf = len(names)
     canary = names[-1]
-    canary_numeric = canary in types and types[canary] == pa.float64()
     if canary not in types:
-        # the last column shows that no row is short: read as a number where the sample holds numbers,
-        # else as text (Maccor's DPt Time: its strings are built and dropped, still cheaper than
-        # pyarrow's slower parse and the joining of its many chunks)
+        # the last column shows that no row is short: read as a number where it holds numbers; an
+        # unmapped text column (Maccor's DPt Time) would cost polars more strings than its faster parse
+        # saves (measured again with the column work on two threads: still slower): pyarrow's reader
+        # then reads the body
         first = [ln.rstrip(b"\r").split(delimiter.encode()) for ln in sample.split(b"\n")[:50] if ln.strip()]
         cells = [f[-1].decode("utf-8", "replace") for f in first[:-1] if len(f) == nf]
-        canary_numeric = bool(cells) and all(_float_like(c) for c in cells)
+        if not (cells and all(_float_like(c) for c in cells)):
+            return None
     pl = _polars()
     if pl is None:
         return None
@@ -239,7 +240,7 @@ def read_fast(body: Body, sample: bytes, names: list[str], include: list[str], t
     if body.offset and not pre.endswith(b"\n"):
         return None  # a byte-order mark before the first data row of a header-less file
     schema = {name: pl.Float64 if types.get(name) == pa.float64() else pl.String for name in names}
-    schema[canary] = pl.Float64 if canary_numeric else schema[canary]
+    schema[canary] = schema[canary] if canary in types else pl.Float64
     wanted = list(dict.fromkeys(include + [canary]))
     rows = [ln.rstrip(b"\r").split(delimiter.encode()) for ln in sample.split(b"\n")[:50] if ln.strip()][:-1]
     as_int = {name for name in counters if schema.get(name) == pl.Float64 and rows and all(

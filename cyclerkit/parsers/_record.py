@@ -22,8 +22,8 @@ from ._arrow import dictionary, from_numpy
 from ._durations import hms_seconds
 from ._layout import Column, Layout
 from ._sanity import check_values
-from ._sign import THREAD_MIN_ROWS, Response, apply_sign, encode_text, step_type_from_states
-from ._threads import run_all
+from . import _threads
+from ._sign import Response, apply_sign, encode_text, step_type_from_states
 
 #: Canonical targets whose values are plain numbers converted by quantity.
 _NUMERIC_KINDS = {"float", "int"}
@@ -298,9 +298,9 @@ def build_record(cols: dict[str, SourceColumn], layout: Layout, meta: RecordMeta
 
     # durations ------------------------------------------------------------------
     durations = [t for t, sc in cols.items() if sc.spec.kind == "duration"]
-    if len(durations) > 1 and min(len(cols[t].values) for t in durations) >= THREAD_MIN_ROWS:
+    if len(durations) > 1 and min(len(cols[t].values) for t in durations) >= _threads.THREAD_MIN_ROWS:
         # Neware's step and total time: parsed side by side
-        parsed = dict(zip(durations, run_all([lambda sc=cols[t]: parse_duration(sc.values) for t in durations])))
+        parsed = dict(zip(durations, _threads.run_all([lambda sc=cols[t]: parse_duration(sc.values) for t in durations])))
     else:
         parsed = {}
     for target, sc in cols.items():

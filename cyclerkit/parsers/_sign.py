@@ -30,6 +30,7 @@ import pyarrow as pa
 from ..schema import RecordMetadata
 from ._arrow import dictionary, to_numpy
 from ._layout import Layout, StateSign
+from . import _threads
 from ._sanity import median
 
 #: The user's override values.
@@ -207,10 +208,6 @@ def _record(meta: RecordMetadata, rule: str, evidence, **more) -> None:
     meta.extra["current_sign"] = entry
 
 
-#: Rows from which the voltage response is counted in a worker thread.
-THREAD_MIN_ROWS = 200_000
-
-
 class Response:
     """:func:`voltage_response` of the source current, counted in a worker
     thread while the rest of the record is built (numpy releases the GIL on
@@ -225,7 +222,7 @@ class Response:
         self._error: BaseException | None = None
         self._pending: list[_Pending] = []
         self._thread = None
-        if min(len(voltage_V), len(current_A)) >= THREAD_MIN_ROWS:
+        if min(len(voltage_V), len(current_A)) >= _threads.THREAD_MIN_ROWS:
             self._thread = threading.Thread(target=self._run, name="cyclerkit-sign", daemon=True)
             self._thread.start()
 

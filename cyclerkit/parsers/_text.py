@@ -19,6 +19,7 @@ from ._head import (HEAD_BYTES, MAX_HEADER_LINE, PREAMBLE_DATE_FORMATS, Head, He
                     find_header, looks_binary, parse_start, preamble_meta, read_head, split_fields, unique_names)
 from ._layout import Layout
 from ._record import SourceColumn, build_record, parse_datetime  # noqa: F401
+from . import _threads
 from ._source import Body
 
 if TYPE_CHECKING:
@@ -153,17 +154,27 @@ def read_delimited(path: str | Path, layout: Layout, *, tz: str = "UTC", head: H
     n_rows = table.num_rows
     arrow = {target: table.column(names[idx]) for target, (idx, _, _) in bulk.items()}
     del table  # each Arrow column is released once it is converted (peak memory: one copy, not two)
-    for target, (idx, unit, spec) in bulk.items():
+
+    def convert(target: str):
+        idx, unit, spec = bulk[target]
         arr = arrow.pop(target)
         if spec.kind in ("float", "int", "epoch", "excel"):
             values = _numbers(arr)
             del arr
         else:
             values = arr  # Arrow strings: converted lazily and vectorised downstream
-        cols[target] = SourceColumn(values, header.headers[idx], unit, spec)
         # the parser's many small chunks were freed: hand them back to the system, or a large
         # export holds its table twice (Arrow's allocator keeps freed blocks for later)
         pa.default_memory_pool().release_unused()
+        return SourceColumn(values, header.headers[idx], unit, spec)
+    targets = list(bulk)
+    if n_rows >= _threads.THREAD_MIN_ROWS and len(targets) > 1:
+        # joining the reader's chunks is a copy per column that releases the GIL: two threads share them
+        halves = _threads.run_all([lambda part=part: [(t, convert(t)) for t in part] for part in (targets[0::2], targets[1::2])])
+        done = dict(pair for half in halves for pair in half)
+        cols.update((t, done[t]) for t in targets)
+    else:
+        cols.update((t, convert(t)) for t in targets)
     if line_numbers is not None and len(line_numbers) != n_rows:
         line_numbers = None
     if layout.fixup is not None:

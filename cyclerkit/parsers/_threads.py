@@ -9,6 +9,9 @@ from typing import Callable, Sequence, TypeVar
 
 T = TypeVar("T")
 
+#: Rows from which column work is shared out to threads (below it, starting them costs more than it saves).
+THREAD_MIN_ROWS = 200_000
+
 
 def run_all(jobs: Sequence[Callable[[], T]]) -> list[T]:
     """The results of *jobs*, in order: the first runs in the calling thread,
@@ -37,4 +40,4 @@ def run_all(jobs: Sequence[Callable[[], T]]) -> list[T]:
     return results
 
 
-__all__ = ["run_all"]
+__all__ = ["run_all", "THREAD_MIN_ROWS"]
