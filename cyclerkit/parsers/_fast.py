@@ -159,6 +159,11 @@ def _polars():
     return pl
 
 
+def _polars_installed() -> bool:
+    import importlib.util
+    return "polars" in sys.modules or importlib.util.find_spec("polars") is not None
+
+
 def _dictionary(pl, s, null_words: list[str], max_labels: int = 4096) -> pa.DictionaryArray | None:
     """*s* dictionary-encoded like pyarrow's ``dictionary_encode`` (labels in
     order of first appearance, null words and empty cells null), or None for
@@ -233,21 +238,29 @@ def read_fast(body: Body, sample: bytes, names: list[str], include: list[str], t
         cells = [f[-1].decode("utf-8", "replace") for f in first[:-1] if len(f) == nf]
         if not (cells and all(_float_like(c) for c in cells)):
             return None
-    pl = _polars()
-    if pl is None:
+    if not _polars_installed():
         return None
     pre = src.read(0, body.offset)
     if body.offset and not pre.endswith(b"\n"):
         return None  # a byte-order mark before the first data row of a header-less file
+    # the byte scan starts first: it runs on the second core while polars is imported (~0.2 s on one)
+    scan = _Scan(src.path, body.offset, ord(delimiter))
+    worker = threading.Thread(target=scan.run, name="cyclerkit-scan", daemon=True)
+    worker.start()
+    try:
+        pl = _polars()
+    except BaseException:
+        worker.join()
+        raise
+    if pl is None:
+        worker.join()
+        return None
     schema = {name: pl.Float64 if types.get(name) == pa.float64() else pl.String for name in names}
     schema[canary] = schema[canary] if canary in types else pl.Float64
     wanted = list(dict.fromkeys(include + [canary]))
     rows = [ln.rstrip(b"\r").split(delimiter.encode()) for ln in sample.split(b"\n")[:50] if ln.strip()][:-1]
     as_int = {name for name in counters if schema.get(name) == pl.Float64 and rows and all(
         len(f) == nf and _int_like(f[names.index(name)].decode("latin-1").strip()) for f in rows)}
-    scan = _Scan(src.path, body.offset, ord(delimiter))
-    worker = threading.Thread(target=scan.run, name="cyclerkit-scan", daemon=True)
-    worker.start()
     if prefetch is not None:
         threading.Thread(target=_quietly, args=(prefetch,), name="cyclerkit-prefetch", daemon=True).start()
     try:
