@@ -161,6 +161,12 @@ def read_delimited(path: str | Path, layout: Layout, *, tz: str = "UTC", head: H
         if spec.kind in ("float", "int", "epoch", "excel"):
             values = _numbers(arr)
             del arr
+        elif target == "_state" and spec.kind == "str" and pa.types.is_string(arr.type):
+            # the state words dictionary-encoded here, on the column threads, as the sign rule would
+            # encode them (and as polars' fast path hands them on)
+            import pyarrow.compute as pc
+            values = pc.dictionary_encode(single(arr))
+            del arr
         else:
             values = arr  # Arrow strings: converted lazily and vectorised downstream
         # the parser's many small chunks were freed: hand them back to the system, or a large
