@@ -25,7 +25,7 @@ import pyarrow as pa
 import pyarrow.csv as pacsv
 
 from ..errors import ParseError
-from ._fast import read_fast
+from ._fast import FAST_MIN_BYTES, read_fast, start_prefetch
 from ._layout import Layout
 from ._record import COUNTERS
 from ._source import Body
@@ -187,6 +187,8 @@ def _read(body: Body, sample, names, mapping, delimiter, first_line, encoding, l
     undecodable: list[BaseException] = []
     try:
         if table is None:
+            if prefetch is not None and body.source.size - body.offset >= FAST_MIN_BYTES:
+                start_prefetch(prefetch)  # pyarrow's reader also parses without the GIL
             with _rejected_rows_not_utf8(undecodable):
                 table = pacsv.read_csv(body.stream(), read_options=read_opts, parse_options=parse_opts,
                                        convert_options=convert(types))

@@ -188,6 +188,11 @@ def _quietly(job) -> None:
         pass
 
 
+def start_prefetch(job) -> None:
+    """Run the warm-up *job* (an import) in a thread of its own, while a reader parses without the GIL."""
+    threading.Thread(target=_quietly, args=(job,), name="cyclerkit-prefetch", daemon=True).start()
+
+
 def _int_like(text: str) -> bool:
     return text.isascii() and (text[1:] if text[:1] == "-" else text).isdigit()
 
@@ -262,7 +267,7 @@ def read_fast(body: Body, sample: bytes, names: list[str], include: list[str], t
     as_int = {name for name in counters if schema.get(name) == pl.Float64 and rows and all(
         len(f) == nf and _int_like(f[names.index(name)].decode("latin-1").strip()) for f in rows)}
     if prefetch is not None:
-        threading.Thread(target=_quietly, args=(prefetch,), name="cyclerkit-prefetch", daemon=True).start()
+        start_prefetch(prefetch)
     try:
         # no null_values: matching 13 null words on every field costs polars half its read time.  A
         # number column then fails on a null word (the safe path reads it) except for nan/NaN (NaN
