@@ -294,7 +294,8 @@ def build_record(cols: dict[str, SourceColumn], layout: Layout, meta: RecordMeta
     if "voltage_volt" in out and "current_ampere" in out:
         out["voltage_volt"] = np.asarray(out["voltage_volt"], dtype="float64")
         out["current_ampere"] = np.asarray(out["current_ampere"], dtype="float64")
-        response = Response(out["voltage_volt"], out["current_ampere"])
+        response = Response.early(out["voltage_volt"], out["current_ampere"],
+                                  cols["_state"].values if "_state" in cols else None, layout, sign)
 
     # durations ------------------------------------------------------------------
     durations = [t for t, sc in cols.items() if sc.spec.kind == "duration"]

@@ -216,15 +216,42 @@ class Response:
     current was negated (every threshold of the count depends on ``|I|``
     only).  Small records are counted in the calling thread."""
 
-    def __init__(self, voltage_V: np.ndarray, current_A: np.ndarray):
+    def __init__(self, voltage_V: np.ndarray, current_A: np.ndarray, *, start: bool = True):
         self._voltage, self._current = voltage_V, current_A
         self._result: SignEvidence | None = None
         self._error: BaseException | None = None
         self._pending: list[_Pending] = []
+        self._children: list[Response] = []
         self._thread = None
-        if min(len(voltage_V), len(current_A)) >= _threads.THREAD_MIN_ROWS:
+        if start:
+            self._start()
+
+    @classmethod
+    def early(cls, voltage_V: np.ndarray, current_A: np.ndarray, states, layout: Layout,
+              override: str | None) -> "Response":
+        """The count started on the source current, unless a state column
+        will sign an unsigned current by its states (magnitude + state: the
+        count then waits for that current, :meth:`for_current`)."""
+        by_magnitude = (override is None and layout.sign is not None and states is not None
+                        and not (current_A < 0).any())
+        return cls(voltage_V, current_A, start=not by_magnitude)
+
+    def _start(self) -> None:
+        if min(len(self._voltage), len(self._current)) >= _threads.THREAD_MIN_ROWS:
             self._thread = threading.Thread(target=self._run, name="cyclerkit-sign", daemon=True)
             self._thread.start()
+
+    def for_current(self, out: np.ndarray) -> "Response":
+        """The count for another current *out* (one signed by the states): this
+        one, if its count has not started yet, else a new count (completed by
+        this one's :meth:`finish`)."""
+        if self._thread is None and self._result is None and self._error is None and not self._pending:
+            self._current = out
+            self._start()
+            return self
+        child = Response(self._voltage, out)
+        self._children.append(child)
+        return child
 
     def _run(self) -> None:
         try:
@@ -264,6 +291,9 @@ class Response:
     def finish(self) -> None:
         """Complete the deferred checks: their evidence in ``meta.extra`` and
         their warning at the place it would have had without the thread."""
+        for child in self._children:
+            child.finish()
+        self._children.clear()
         for pending in self._pending:
             ev = self.result(pending.sign)
             msg = _contradiction(ev, pending.what)
@@ -428,8 +458,10 @@ def _by_states(current, states, layout: Layout, meta: RecordMetadata, state_head
                   f"{(n_c + n_d) - agree} loaded rows; the state column decided")
     meta.source_current_sign = f"magnitude + state column '{state_header}' (state decides the sign)"
     meta.conversions.append(f"current sign taken from state column '{state_header}'")
+    response = response.for_current(out) if response is not None else None
     _record(meta, f"state column '{state_header}' (magnitude + state)", _check(meta, out, voltage,
-                                                                              f"'{state_header}'"), **evidence)
+                                                                              f"'{state_header}'", response),
+            **evidence)
     return out
 
 
