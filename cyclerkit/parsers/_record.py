@@ -17,12 +17,11 @@ import pyarrow as pa
 
 from ..errors import ParseError
 from ..schema import COLUMNS, RecordMetadata, frame_from_arrays, step_count_from, table_from_arrays
-from . import _units
+from . import _threads, _units
 from ._arrow import dictionary, from_numpy
 from ._durations import hms_seconds
 from ._layout import Column, Layout
 from ._sanity import check_values
-from . import _threads
 from ._sign import Response, apply_sign, encode_text, step_type_from_states
 
 #: Canonical targets whose values are plain numbers converted by quantity.
@@ -301,7 +300,8 @@ def build_record(cols: dict[str, SourceColumn], layout: Layout, meta: RecordMeta
     durations = [t for t, sc in cols.items() if sc.spec.kind == "duration"]
     if len(durations) > 1 and min(len(cols[t].values) for t in durations) >= _threads.THREAD_MIN_ROWS:
         # Neware's step and total time: parsed side by side
-        parsed = dict(zip(durations, _threads.run_all([lambda sc=cols[t]: parse_duration(sc.values) for t in durations])))
+        jobs = [lambda sc=cols[t]: parse_duration(sc.values) for t in durations]
+        parsed = dict(zip(durations, _threads.run_all(jobs)))
     else:
         parsed = {}
     for target, sc in cols.items():

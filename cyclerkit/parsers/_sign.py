@@ -28,9 +28,9 @@ import numpy as np
 import pyarrow as pa
 
 from ..schema import RecordMetadata
+from . import _threads
 from ._arrow import dictionary, to_numpy
 from ._layout import Layout, StateSign
-from . import _threads
 from ._sanity import median
 
 #: The user's override values.
@@ -465,5 +465,5 @@ def _by_states(current, states, layout: Layout, meta: RecordMetadata, state_head
     return out
 
 
-__all__ = ["apply_sign", "voltage_response", "Response", "SignEvidence", "state_codes", "encode_text", "step_type_from_states",
-           "SIGN_CHOICES"]
+__all__ = ["apply_sign", "voltage_response", "Response", "SignEvidence", "state_codes", "encode_text",
+           "step_type_from_states", "SIGN_CHOICES"]

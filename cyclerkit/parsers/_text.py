@@ -13,13 +13,13 @@ import pyarrow as pa
 
 from ..errors import ParseError
 from ..schema import RecordMetadata
+from . import _threads
 from ._arrow import single, to_numpy
 from ._body import LazyLineMapper, field_count, prefilter, read_body
 from ._head import (HEAD_BYTES, MAX_HEADER_LINE, PREAMBLE_DATE_FORMATS, Head, HeaderMatch, closest_layout,  # noqa: F401
                     find_header, looks_binary, parse_start, preamble_meta, read_head, split_fields, unique_names)
 from ._layout import Layout
 from ._record import SourceColumn, build_record, parse_datetime  # noqa: F401
-from . import _threads
 from ._source import Body
 
 if TYPE_CHECKING:
@@ -176,7 +176,8 @@ def read_delimited(path: str | Path, layout: Layout, *, tz: str = "UTC", head: H
     targets = list(bulk)
     if n_rows >= _threads.THREAD_MIN_ROWS and len(targets) > 1:
         # joining the reader's chunks is a copy per column that releases the GIL: two threads share them
-        halves = _threads.run_all([lambda part=part: [(t, convert(t)) for t in part] for part in (targets[0::2], targets[1::2])])
+        parts = (targets[0::2], targets[1::2])
+        halves = _threads.run_all([lambda part=part: [(t, convert(t)) for t in part] for part in parts])
         done = dict(pair for half in halves for pair in half)
         cols.update((t, done[t]) for t in targets)
     else:
