@@ -27,6 +27,11 @@ as decimals) where the sample shows integers, and stay ``int64``: the record
 holds them so (``-0`` and ``0`` alike); a cell that is not an integer makes
 polars read them as decimals after all.
 
+Both cores work throughout: the byte scan (delimiters, lone carriage
+returns) starts in a thread before polars is imported (an import runs on
+one core), polars parses on all of them, and two threads take the columns
+out of its frame (joining its chunks is a copy that releases the GIL).
+
 Numbers are parsed to the same doubles as pyarrow's (both round correctly;
 ``benchmarks/parse_identity.py --fast`` compares the two readers bit for bit
 on the real files and on damaged ones).
