@@ -26,17 +26,22 @@ MAX_TEST_S = 10 * 365.25 * 86400
 MAX_GAP_S = 86400.0
 
 
-def median(x: np.ndarray) -> float:
+def median(x: np.ndarray, overwrite: bool = False) -> float:
     """``np.median`` of a 1-D float array, the same value, without the import
     of ``numpy.ma`` (~35 ms of a conversion's run) that ``np.median`` makes to
-    check for NaN: NaN sorts last, so the partition's last element shows it."""
+    check for NaN: NaN sorts last, so the partition's last element shows it.
+    With *overwrite*, *x* (a temporary) is partitioned in place: no copy."""
     x = np.asarray(x, dtype="float64")
     n = len(x)
     if n == 0:
         return float(np.median(x))
     half = n // 2
     kth = [half - 1, half, n - 1] if n % 2 == 0 else [half, n - 1]
-    part = np.partition(x, kth)
+    if overwrite:
+        x.partition(kth)
+        part = x
+    else:
+        part = np.partition(x, kth)
     if np.isnan(part[-1]):
         return float("nan")
     # np.median takes the mean of the middle pair (or element): a sum from 0.0 (so -0.0 becomes 0.0), halved

@@ -166,13 +166,16 @@ def voltage_response(voltage_V: np.ndarray, current_A: np.ndarray) -> SignEviden
     thr = 0.05 * imax
     di = np.diff(i)
     steady = np.abs(di) < thr
-    dv_all = np.abs(np.diff(v))
-    noise = median(dv_all[steady]) if steady.any() else 0.0
+    # (temporaries made in place and released early: this runs beside the rest of the record's work)
+    dv_all = np.diff(v)
+    np.abs(dv_all, out=dv_all)
+    noise = median(dv_all[steady], overwrite=True) if steady.any() else 0.0
+    del dv_all, steady
     # 5x the typical sample-to-sample change of steady stretches: noise alone
     # crosses it on fewer than 1 in 1000 edges
     vthr = 5.0 * noise
     if 1e-4 * max(float(np.max(np.abs(v))), 1e-9) > vthr:  # else the median below cannot win (it is <= the max)
-        vthr = max(vthr, 1e-4 * max(median(np.abs(v)), 1e-9))
+        vthr = max(vthr, 1e-4 * max(median(np.abs(v), overwrite=True), 1e-9))
     k = np.flatnonzero(np.abs(di) > thr) + 1  # the current changed between k-1 and k
     if k.size:
         nxt = np.minimum(k + 1, n - 1)
@@ -185,7 +188,12 @@ def voltage_response(voltage_V: np.ndarray, current_A: np.ndarray) -> SignEviden
         decisive = np.abs(dv) > vthr
         s = np.sign(dv[decisive]) * np.sign(di[k[decisive] - 1])
         ev.edges_agree, ev.edges_against = int((s > 0).sum()), int((s < 0).sum())
-    loaded = np.where(np.abs(i) > 0.2 * imax, np.sign(i), 0.0)
+    del di
+    # the sign of each loaded sample (-1, 0, 1: one byte a sample)
+    loaded = np.zeros(n, dtype=np.int8)
+    cut = 0.2 * imax
+    loaded[i > cut] = 1
+    loaded[i < -cut] = -1
     change = np.flatnonzero(np.diff(loaded) != 0) + 1
     starts = np.r_[0, change]
     ends = np.r_[change, n] - 1
