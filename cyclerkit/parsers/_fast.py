@@ -27,6 +27,11 @@ as decimals) where the sample shows integers, and stay ``int64``: the record
 holds them so (``-0`` and ``0`` alike); a cell that is not an integer makes
 polars read them as decimals after all.
 
+Both cores work throughout: the byte scan (delimiters, lone carriage
+returns) starts in a thread before polars is imported (an import runs on
+one core), polars parses on all of them, and two threads take the columns
+out of its frame (joining its chunks is a copy that releases the GIL).
+
 Numbers are parsed to the same doubles as pyarrow's (both round correctly;
 ``benchmarks/parse_identity.py --fast`` compares the two readers bit for bit
 on the real files and on damaged ones).
@@ -42,6 +47,7 @@ import pyarrow as pa
 
 from ._arrow import from_numpy, string_array
 from ._source import Body
+from ._threads import run_all
 
 #: Bodies smaller than this are read by pyarrow: polars' import (~0.1 s)
 #: would cost more than its faster parse saves.  Tests set it to 0.
@@ -158,6 +164,11 @@ def _polars():
     return pl
 
 
+def _polars_installed() -> bool:
+    import importlib.util
+    return "polars" in sys.modules or importlib.util.find_spec("polars") is not None
+
+
 def _dictionary(pl, s, null_words: list[str], max_labels: int = 4096) -> pa.DictionaryArray | None:
     """*s* dictionary-encoded like pyarrow's ``dictionary_encode`` (labels in
     order of first appearance, null words and empty cells null), or None for
@@ -174,6 +185,19 @@ def _dictionary(pl, s, null_words: list[str], max_labels: int = 4096) -> pa.Dict
     return dictionary_codes(codes.to_arrow(), labels)
 
 
+def _quietly(job) -> None:
+    """Run *job*, a warm-up whose failure the caller meets again (and reports) when it does the work itself."""
+    try:
+        job()
+    except Exception:  # noqa: BLE001
+        pass
+
+
+def start_prefetch(job) -> None:
+    """Run the warm-up *job* (an import) in a thread of its own, while a reader parses without the GIL."""
+    threading.Thread(target=_quietly, args=(job,), name="cyclerkit-prefetch", daemon=True).start()
+
+
 def _int_like(text: str) -> bool:
     return text.isascii() and (text[1:] if text[:1] == "-" else text).isdigit()
 
@@ -187,7 +211,7 @@ def _polars_read(pl, src, pre: bytes, schema: dict, names: list[str], wanted: li
 
 def read_fast(body: Body, sample: bytes, names: list[str], include: list[str], types: dict, delimiter: str,
               nulls: list[str], encoded: frozenset = frozenset(), views: frozenset = frozenset(),
-              counters: frozenset = frozenset()) -> pa.Table | None:
+              counters: frozenset = frozenset(), prefetch=None) -> pa.Table | None:
     """The *include* columns of *body* as pyarrow's reader would give them
     (``float64`` and ``string`` columns named as in *names*), or None where
     polars cannot be shown to give the same (the caller reads the body
@@ -205,7 +229,10 @@ def read_fast(body: Body, sample: bytes, names: list[str], include: list[str], t
     integers about twice as fast as decimals - and handed on as the same
     ``int64`` values the record makes of them (``float64`` with NaN where a
     cell is empty); a cell that is not an integer makes polars read them as
-    decimals after all."""
+    decimals after all.
+
+    *prefetch*, a callable, runs in a thread of its own while polars parses
+    (the caller's next import: ``pyarrow.parquet`` for ``convert``)."""
     src = body.source
     if (src.in_memory or not body.plain or len(delimiter) != 1 or delimiter in "\r\n\"" or not names
             or src.size - body.offset < FAST_MIN_BYTES):
@@ -215,26 +242,37 @@ def read_fast(body: Body, sample: bytes, names: list[str], include: list[str], t
     if canary not in types:
         # the last column shows that no row is short: read as a number where it holds numbers; an
         # unmapped text column (Maccor's DPt Time) would cost polars more strings than its faster parse
-        # saves: pyarrow's reader then reads the body
+        # saves (measured again with the column work on two threads: still slower): pyarrow's reader
+        # then reads the body
         first = [ln.rstrip(b"\r").split(delimiter.encode()) for ln in sample.split(b"\n")[:50] if ln.strip()]
         cells = [f[-1].decode("utf-8", "replace") for f in first[:-1] if len(f) == nf]
         if not (cells and all(_float_like(c) for c in cells)):
             return None
-    pl = _polars()
-    if pl is None:
+    if not _polars_installed():
         return None
     pre = src.read(0, body.offset)
     if body.offset and not pre.endswith(b"\n"):
         return None  # a byte-order mark before the first data row of a header-less file
+    # the byte scan starts first: it runs on the second core while polars is imported (~0.2 s on one)
+    scan = _Scan(src.path, body.offset, ord(delimiter))
+    worker = threading.Thread(target=scan.run, name="cyclerkit-scan", daemon=True)
+    worker.start()
+    try:
+        pl = _polars()
+    except BaseException:
+        worker.join()
+        raise
+    if pl is None:
+        worker.join()
+        return None
     schema = {name: pl.Float64 if types.get(name) == pa.float64() else pl.String for name in names}
     schema[canary] = schema[canary] if canary in types else pl.Float64
     wanted = list(dict.fromkeys(include + [canary]))
     rows = [ln.rstrip(b"\r").split(delimiter.encode()) for ln in sample.split(b"\n")[:50] if ln.strip()][:-1]
     as_int = {name for name in counters if schema.get(name) == pl.Float64 and rows and all(
         len(f) == nf and _int_like(f[names.index(name)].decode("latin-1").strip()) for f in rows)}
-    scan = _Scan(src.path, body.offset, ord(delimiter))
-    worker = threading.Thread(target=scan.run, name="cyclerkit-scan", daemon=True)
-    worker.start()
+    if prefetch is not None:
+        start_prefetch(prefetch)
     try:
         # no null_values: matching 13 null words on every field costs polars half its read time.  A
         # number column then fails on a null word (the safe path reads it) except for nan/NaN (NaN
@@ -267,34 +305,43 @@ def read_fast(body: Body, sample: bytes, names: list[str], include: list[str], t
             return None
     words = [w for w in nulls if w]
     longest_word = max(len(w.encode()) for w in words)
-    cols = {}
-    for name in include:
-        # polars' columns come in many chunks: each is joined into one array by polars as it is taken
-        # out of the frame (its allocator reuses the chunks freed for the next column; numpy then views
-        # the joined array): the frame is never held twice
-        s = df.get_column(name).rechunk()
-        df = df.drop(name)
+    # polars' columns come in many chunks: each is joined into one array by polars as it is taken out
+    # (the chunks are freed at once and reused for the next column; numpy then views the joined array):
+    # the frame is never held twice.  Two threads take the columns out (polars and numpy release the GIL)
+    series = {name: df.get_column(name) for name in include}
+    del df
+
+    def take(name: str):
+        s = series.pop(name).rechunk()
         if name in as_int:
             # integers without a gap stay integers (the record's type for them); gaps are NaN in float64
-            cols[name] = from_numpy(s.to_numpy() if not s.null_count() else s.cast(pl.Float64).to_numpy())
-        elif schema[name] == pl.Float64:
+            return from_numpy(s.to_numpy() if not s.null_count() else s.cast(pl.Float64).to_numpy())
+        if schema[name] == pl.Float64:
             values = s.to_numpy()
             if np.isinf(values).any():
-                return None  # 'inf' is null (NaN) for pyarrow, 'Inf' infinite: polars cannot tell them apart
-            cols[name] = from_numpy(values)
-        elif name in encoded and (enc := _dictionary(pl, s, words)) is not None:
-            cols[name] = enc
-        else:
-            shortest = s.str.len_bytes().min()
-            if shortest is not None and shortest <= longest_word:  # only short cells can be null words
-                is_null_word = s.is_in(words)
-                if is_null_word.any():
-                    s = s.set(is_null_word, None)
-            # durations stay polars' string views (no copy); other text as pyarrow's reader types it
-            cols[name] = s.to_arrow(compat_level=pl.CompatLevel.newest()) if name in views else \
-                s.to_arrow().cast(pa.string())
-    del df
-    return pa.table(cols)
+                raise _Decline  # 'inf' is null (NaN) for pyarrow, 'Inf' infinite: polars cannot tell them apart
+            return from_numpy(values)
+        if name in encoded and (enc := _dictionary(pl, s, words)) is not None:
+            return enc
+        shortest = s.str.len_bytes().min()
+        if shortest is not None and shortest <= longest_word:  # only short cells can be null words
+            is_null_word = s.is_in(words)
+            if is_null_word.any():
+                s = s.set(is_null_word, None)
+        # durations stay polars' string views (no copy); other text as pyarrow's reader types it
+        return s.to_arrow(compat_level=pl.CompatLevel.newest()) if name in views else s.to_arrow().cast(pa.string())
+
+    halves = [include[0::2], include[1::2]] if len(include) > 1 else [include]
+    try:
+        taken = run_all([lambda names=names: [(n, take(n)) for n in names] for names in halves])
+    except _Decline:
+        return None
+    cols = dict(pair for half in taken for pair in half)
+    return pa.table({name: cols[name] for name in include})
+
+
+class _Decline(Exception):
+    """A column polars cannot be shown to read as pyarrow does: the safe path reads the body."""
 
 
 def dictionary_codes(indices: pa.Array, labels: list[str]) -> pa.DictionaryArray:

@@ -14,6 +14,7 @@ import pyarrow as pa
 
 from ..errors import ParseError
 from ..schema import RecordMetadata
+from . import _threads
 from ._arrow import single, to_numpy
 from ._body import LazyLineMapper, field_count, prefilter, read_body
 from ._head import (HEAD_BYTES, MAX_HEADER_LINE, PREAMBLE_DATE_FORMATS, Head, HeaderMatch, closest_layout,  # noqa: F401
@@ -135,8 +136,10 @@ def read_delimited(path: str | Path, layout: Layout, *, tz: str = "UTC", head: H
             and body.plain and (layout.fixup is None or not layout.fixup_uses_clock))
     bulk = {t: v for t, v in mapping.items() if not (lazy and t == "_datetime")}
     ascii_head = head.raw.isascii()
+    # a conversion writes Parquet next: its import (~0.1 s) is made while polars parses, on the free core
     table, dropped, line_of = read_body(body, sample, names, bulk, layout, header.delimiter, first_line,
-                                        head.encoding, line_numbers, header.headers, ascii_head=ascii_head)
+                                        head.encoding, line_numbers, header.headers, ascii_head=ascii_head,
+                                        prefetch=_import_parquet if as_table else None)
     if lazy and not isinstance(line_of, LazyLineMapper):
         # the slow path removed rows (repeated headers, bad cells): a separate
         # read of the clock column would not line up with them
@@ -156,17 +159,34 @@ def read_delimited(path: str | Path, layout: Layout, *, tz: str = "UTC", head: H
     n_rows = table.num_rows
     arrow = {target: table.column(names[idx]) for target, (idx, _, _) in bulk.items()}
     del table  # each Arrow column is released once it is converted (peak memory: one copy, not two)
-    for target, (idx, unit, spec) in bulk.items():
+
+    def convert(target: str):
+        idx, unit, spec = bulk[target]
         arr = arrow.pop(target)
         if spec.kind in ("float", "int", "epoch", "excel"):
             values = _numbers(arr)
             del arr
+        elif target == "_state" and spec.kind == "str" and pa.types.is_string(arr.type):
+            # the state words dictionary-encoded here, on the column threads, as the sign rule would
+            # encode them (and as polars' fast path hands them on)
+            import pyarrow.compute as pc
+            values = pc.dictionary_encode(single(arr))
+            del arr
         else:
             values = arr  # Arrow strings: converted lazily and vectorised downstream
-        cols[target] = SourceColumn(values, header.headers[idx], unit, spec)
         # the parser's many small chunks were freed: hand them back to the system, or a large
         # export holds its table twice (Arrow's allocator keeps freed blocks for later)
         pa.default_memory_pool().release_unused()
+        return SourceColumn(values, header.headers[idx], unit, spec)
+    targets = list(bulk)
+    if n_rows >= _threads.THREAD_MIN_ROWS and len(targets) > 1:
+        # joining the reader's chunks is a copy per column that releases the GIL: two threads share them
+        parts = (targets[0::2], targets[1::2])
+        halves = _threads.run_all([lambda part=part: [(t, convert(t)) for t in part] for part in parts])
+        done = dict(pair for half in halves for pair in half)
+        cols.update((t, done[t]) for t in targets)
+    else:
+        cols.update((t, convert(t)) for t in targets)
     if line_numbers is not None and len(line_numbers) != n_rows:
         line_numbers = None
     if layout.fixup is not None:
@@ -178,6 +198,10 @@ def read_delimited(path: str | Path, layout: Layout, *, tz: str = "UTC", head: H
     if dropped and any("truncated" in d for d in dropped):
         meta.extra["truncated"] = True
     return df, meta
+
+
+def _import_parquet() -> None:
+    import pyarrow.parquet  # noqa: F401
 
 
 def _numbers(arr) -> "np.ndarray":
