@@ -113,6 +113,8 @@ def layouts(draw):
 @QUICK
 @given(case=layouts())
 @example(case=("bitrode", ["Power(W)"], 0, 569, 701, False))  # a constant current is not a clock
+# a rest read as 0.01 A (no exact zero) beside a power column rounded to 0.0 W: uncertain, not wrong
+@example(case=("bitrode", ["StepTime(s)", "Power(W)"], 0, 436, 41, False))
 def test_headerless_real_columns_right_or_uncertain(tmp_path, case):
     check_headerless(tmp_path, *case)
 

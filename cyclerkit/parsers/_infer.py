@@ -227,6 +227,25 @@ def _power_of(p: np.ndarray, i: np.ndarray, v: np.ndarray) -> bool:
     return float(np.median(rel)) < 0.05
 
 
+def _current_rival(num: list[np.ndarray], roles: dict[str, int], best: tuple, v: np.ndarray) -> int | None:
+    """A column that is no current candidate (no exact zero, one sign: a rest read as 0.01 A) but
+    steps where the chosen one does, as a current would: the choice between them is not certain
+    (a power column rounded to 0.0 W at rest looks more like a current than the current)."""
+    i = num[best[1]]
+    for k, x in enumerate(num):
+        if k in roles.values() or k == best[1]:
+            continue
+        fin = np.isfinite(x)
+        d = np.abs(np.diff(x[fin]))
+        if fin.mean() < 0.95 or d.size < 3 or d.max() == 0 or _time_like(x) or _power_of(x, i, v):
+            continue
+        if float(np.median(d)) > 0.01 * float(d.max()):
+            continue  # not piecewise constant (a step time, a capacity counting through a load)
+        if _edge_score(x, v) >= MARGIN * best[0]:
+            return k
+    return None
+
+
 def _generic(delimiter: str, rows: list[list[str]]) -> tuple[Layout, list[str], Inference] | None:
     m = len(rows[0])
     raw = [[r[k].strip() for r in rows] for k in range(m)]
@@ -257,8 +276,9 @@ def _generic(delimiter: str, rows: list[list[str]]) -> tuple[Layout, list[str], 
     best = cands[0]
     roles["current_ampere"], evidence["current_ampere"] = best[1], f"{best[2]}, edges match the voltage " \
                                                                      f"(r = {best[0]:.2f})"
-    if len(cands) > 1 and cands[1][0] >= MARGIN * best[0]:
-        uncertain.append(f"current: column {best[1] + 1} or column {cands[1][1] + 1}")
+    rival = cands[1][1] if len(cands) > 1 and cands[1][0] >= MARGIN * best[0] else _current_rival(num, roles, best, v)
+    if rival is not None:
+        uncertain.append(f"current: column {best[1] + 1} or column {rival + 1}")
     state = None
     for k, col in enumerate(raw):
         words = {s for s in col if s}
