@@ -25,6 +25,12 @@ constant factors (``tau1`` .. ``taun``) are measured only from free fits (sets
 without those refits): the model applies a time-constant factor while the
 current flows and the reference value in the rest, where the set fits share one
 time constant.  Pulses cut short at a voltage limit give no factor.
+
+Those ratios are the start: where every measured class has single-class pulse
+sets at three or more levels, :mod:`.current_fit` then fits the factors of every
+element on each pulse set by simulating the table model itself (the reference
+class's sets too, as a factor from zero current), and ``by_soc`` holds those
+per-set factors (``fitted``; each set's value over the SOC span nearest it).
 """
 from __future__ import annotations
 
@@ -66,6 +72,12 @@ class CurrentDependence:
     spread: dict[str, np.ndarray]
     by_soc: dict[str, list] = field(default_factory=dict)
     notes: list[str] = field(default_factory=list)
+    #: the factors along SOC are per-set fits of the table model (:mod:`.current_fit`), not ratios
+    #: of set fits: taken as they are, without the running median
+    fitted: bool = False
+    #: the fitted factors start at zero current (``by_soc`` of the reference class holds the
+    #: reference sets' own factors on the tables' values): the C-rate axis gets a 0 in front
+    zero_axis: bool = False
 
 
 def level_of_step(steps: pd.DataFrame) -> np.ndarray:
@@ -319,6 +331,8 @@ def combined_factors(tests: list[TestAnalysis], grid: np.ndarray, n_rc: int) -> 
     axis = c_rate_classes(np.concatenate([c.c_rate for c in have]))
     if axis.size < 2:
         return None
+    if any(c.zero_axis for c in have):
+        axis = np.concatenate(([0.0], axis))
     out = {}
     for e in elements(n_rc):
         rows = []
@@ -352,17 +366,24 @@ def _factor_on_grid(cd: CurrentDependence, e: str, axis: np.ndarray, grid: np.nd
     cols = []
     for j in np.flatnonzero(ok):
         sv, rv = cd.by_soc[e][j] if e in cd.by_soc else (np.zeros(0), np.zeros(0))
-        if j == 0 or sv.size < 3:
+        if (j == 0 and not cd.zero_axis) or sv.size < 3:
             cols.append(np.full(grid.size, cd.factor[e][j] if j else 1.0))
             continue
         o = np.argsort(sv)
         sv, rv = sv[o], rv[o]
+        if cd.fitted:
+            # each set's fitted factor over the SOC span nearest to it: the fit held it constant
+            # over the set, and a line to the next level (0.1-0.2 SOC away, near-empty sets read
+            # 2-5x) would change it along the set's own pulse
+            cols.append(rv[np.argmin(np.abs(grid[:, None] - sv[None, :]), axis=1)])
+            continue
         # a running median over five levels: one level's ratio is one set's fit, and at the steep
         # ends of the SOC range a single set can read 2-3x (Panasonic 25 degC, 6C at SOC 0.2-0.25)
-        h = SMOOTH_LEVELS // 2
+        h = 0 if cd.fitted else SMOOTH_LEVELS // 2
         sm = np.array([np.median(rv[max(0, i - h):i + h + 1]) for i in range(rv.size)])
         cols.append(np.interp(grid, sv, sm))
     cols = np.column_stack(cols)                          # (n_soc, n_measured classes)
     lc = np.log(cd.c_rate[ok])
-    f = np.column_stack([np.array([np.interp(np.log(a), lc, cols[i]) for i in range(grid.size)]) for a in axis])
+    f = np.column_stack([np.array([np.interp(np.log(a), lc, cols[i]) for i in range(grid.size)]) if a > 0
+                         else np.ones(grid.size) for a in axis])
     return f / f[:, :1]

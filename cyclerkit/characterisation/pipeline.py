@@ -243,6 +243,25 @@ def _current_dependence_or_pooled(result: CharacterisationResult, with_cd: list[
     out.flags.extend(msgs)
     return out
 
+def _fit_current_factors(result: CharacterisationResult, with_cd: list[TestAnalysis], partial: bool) -> None:
+    """Refit each test's current factors on its pulse sets with the table model fixed
+    (:mod:`.current_fit`) and validate again (the tables do not depend on the factors)."""
+    from .current_fit import apply_set_factors, fit_set_factors
+    changed = False
+    for t in with_cd:
+        fits = fit_set_factors(result, t, t.current)
+        if apply_set_factors(t.current, fits):
+            changed = True
+            before = np.sqrt(np.mean([f.rmse_before_mV ** 2 for f in fits]))
+            after = np.sqrt(np.mean([f.rmse_after_mV ** 2 for f in fits]))
+            note = (f"{t.label}: current factors fitted on {len(fits)} pulse sets by simulating the table model "
+                    f"(RMSE over them {before:.3g} -> {after:.3g} mV)")
+            t.current.notes.append(note)
+            result.flags.append(note)
+    if changed:
+        run_validation(result, partial)
+
+
 #: Stages reported per input file through ``progress`` (validation only when run).
 TEST_STAGES = ("segmentation", "SOC", "OCV", "R0", "RC fits", "spectra", "tables", "validation")
 
@@ -496,6 +515,7 @@ def characterise(paths: Sequence | str | Path | pd.DataFrame, *, capacity_Ah: fl
     result = assemble(list(flags), track)
     with_cd = [t for t in tests if getattr(t, "current", None) is not None]
     if validate and with_cd and len(result.validation):
+        _fit_current_factors(result, with_cd, partial)
         result = _current_dependence_or_pooled(result, with_cd, base_flags, assemble)
     track.finish()
     return result
