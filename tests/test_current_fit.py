@@ -106,3 +106,17 @@ def test_apply_set_factors_keeps_the_ratios_where_a_class_has_too_few_sets():
     assert not cd.fitted
     np.testing.assert_array_equal(cd.factor["r0"], before)
     assert not apply_set_factors(cd, [])
+
+
+def test_factors_on_the_grid_pass_through_each_set():
+    """The model interpolates the factor linearly between grid points: the grid values must give
+    each set's factor back at its SOC, also where a grid point lies between two levels."""
+    from cyclerkit.characterisation.current import _through_points
+    grid = np.array([0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3])
+    sv = np.array([0.04, 0.09, 0.14, 0.19, 0.29])
+    rv = np.array([1.0, 2.0, 1.5, 3.0, 2.0])
+    f = _through_points(grid, sv, rv)
+    np.testing.assert_allclose(np.interp(sv, grid, f), rv, atol=1e-4)
+    assert np.all(f > 0) and f.max() <= 1.5 * rv.max()
+    # a running median (the ratio factors' smoothing) would not
+    assert not np.allclose(np.interp(sv, grid, np.interp(grid, sv, rv)), rv, atol=0.05)

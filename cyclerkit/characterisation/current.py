@@ -355,6 +355,28 @@ def combined_factors(tests: list[TestAnalysis], grid: np.ndarray, n_rc: int) -> 
 SMOOTH_LEVELS = 5
 
 
+def _through_points(grid: np.ndarray, sv: np.ndarray, rv: np.ndarray, weight: float = 1e-3) -> np.ndarray:
+    """Values on *grid* whose linear interpolation passes through the points (*sv*, *rv*) where
+    it can (least squares, each grid point pulled weakly towards its nearest point's value), held
+    within 1.5x of the points' range.
+
+    The per-set factors of :mod:`.current_fit` hold for each pulse at its SOC: a running median or
+    a line between levels (0.05-0.1 SOC apart, with a grid point between them that the model
+    interpolates through) would change a set's factor along its own pulse."""
+    g = np.asarray(grid, float)
+    if g.size < 2:
+        return np.full(g.size, float(np.median(rv)))
+    j = np.clip(np.searchsorted(g, sv) - 1, 0, g.size - 2)
+    w = np.clip((sv - g[j]) / (g[j + 1] - g[j]), 0.0, 1.0)
+    a = np.zeros((sv.size, g.size))
+    a[np.arange(sv.size), j] = 1.0 - w
+    a[np.arange(sv.size), j + 1] = w
+    near = rv[np.argmin(np.abs(g[:, None] - sv[None, :]), axis=1)]
+    sol = np.linalg.lstsq(np.vstack([a, weight * np.eye(g.size)]), np.concatenate([rv, weight * near]),
+                          rcond=None)[0]
+    return np.clip(sol, float(np.min(rv)) / 1.5, float(np.max(rv)) * 1.5)
+
+
 def _factor_on_grid(cd: CurrentDependence, e: str, axis: np.ndarray, grid: np.ndarray) -> np.ndarray | None:
     """(n_soc, n_axis) factor of element *e*: per class, the levels' ratios along SOC (a running
     median over :data:`SMOOTH_LEVELS` levels, linear between them, held beyond) where the class
@@ -372,10 +394,7 @@ def _factor_on_grid(cd: CurrentDependence, e: str, axis: np.ndarray, grid: np.nd
         o = np.argsort(sv)
         sv, rv = sv[o], rv[o]
         if cd.fitted:
-            # each set's fitted factor over the SOC span nearest to it: the fit held it constant
-            # over the set, and a line to the next level (0.1-0.2 SOC away, near-empty sets read
-            # 2-5x) would change it along the set's own pulse
-            cols.append(rv[np.argmin(np.abs(grid[:, None] - sv[None, :]), axis=1)])
+            cols.append(_through_points(grid, sv, rv))
             continue
         # a running median over five levels: one level's ratio is one set's fit, and at the steep
         # ends of the SOC range a single set can read 2-3x (Panasonic 25 degC, 6C at SOC 0.2-0.25)

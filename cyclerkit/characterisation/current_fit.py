@@ -44,7 +44,8 @@ PRIOR_MV = 0.1
 
 @dataclasses.dataclass
 class SetFactorFit:
-    """Factors fitted on one pulse set."""
+    """Factors fitted on one pulse set: *soc* is the mean SOC of its pulse (fraction), *c_rate*
+    the pulse's (1/h), *cls* its class in the test's C-rate classes, *factor* per element."""
 
     soc: float
     c_rate: float
@@ -64,14 +65,15 @@ def _set_model(model, elements_: list[str], c_lo: float, c_from: float, x: np.nd
     return dataclasses.replace(model, current_dependence=cd)
 
 
-def fit_set_factors(result, test: TestAnalysis, cd: CurrentDependence, *, max_nfev: int = 40,
+def fit_set_factors(result, test: TestAnalysis, cd: CurrentDependence, *, max_nfev: int = 10,
                     reference: bool = True) -> list[SetFactorFit]:
     """Per validated pulse set of *test* above the reference class (and, with *reference*, at
     it: a factor from zero current on the tables' values), the current factors that make
     *result*'s table model follow it (module docstring).  Empty where *result* has no model."""
     from scipy.optimize import least_squares
 
-    from .validation import pulse_sets, simulate_rows
+    from ..cell import ecm
+    from .validation import edge_samples, pulse_sets
     model = getattr(result, "model", None)
     if model is None or test.steps is None or test.soc is None:
         return []
@@ -123,10 +125,12 @@ def fit_set_factors(result, test: TestAnalysis, cd: CurrentDependence, *, max_nf
         if n < 20:
             continue
         w_prior = PRIOR_MV * np.sqrt(n)
+        # the samples :func:`.validation.simulate_rows` simulates, once per set
+        tt, ii, orig = edge_samples(time[a:b], cur[a:b], starts - a)
 
         def resid(x):
             m = _set_model(model, els, c_lo, c_from, x)
-            e = (simulate_rows(m, time, cur, a, b, test.steps, **kw)[ok] - meas[ok]) * 1e3
+            e = (ecm.simulate(m, tt, ii, **kw).voltage_V[orig][ok] - meas[ok]) * 1e3
             return np.concatenate((np.nan_to_num(e, nan=1e3), w_prior * x))
 
         x0 = np.zeros(len(els))
@@ -149,7 +153,9 @@ def fit_set_factors(result, test: TestAnalysis, cd: CurrentDependence, *, max_nf
         r_after = sol.fun[:n]
         rb, ra = float(np.sqrt(np.mean(r_before ** 2))), float(np.sqrt(np.mean(r_after ** 2)))
         k_step = int(np.searchsorted(starts, a, side="right") - 1)
-        out.append(SetFactorFit(float(test.soc[a]), c_pulse, cls, int(lev[max(k_step, 0)]),
+        # the SOC the factor acts at: the pulse's (the rest after it is at zero current, factor 1)
+        soc_pulse = float(np.nanmean(test.soc[a:b][loaded][cls_s == cls]))
+        out.append(SetFactorFit(soc_pulse, c_pulse, cls, int(lev[max(k_step, 0)]),
                                 {e: float(np.exp(x)) for e, x in zip(els, sol.x)}, rb, ra, n))
     return out
 
