@@ -29,7 +29,7 @@ def _multi_rate_hppc(cell, temperature_C=25.0, soc_step=0.2, rest_s=1200.0):
     run = syn.CyclerRun(cell, temperature_C, soc0=0.5, logging=syn.LoggingConfig(seed=3))
     run.cccv_charge(0.5 * q, step_id=1, cutoff_A=0.02 * q)
     run.rest(3600.0, step_id=2)
-    for _ in range(int(round(1.0 / soc_step)) + 1):
+    for _ in range(round(1.0 / soc_step) + 1):
         run.cc(-0.5 * q, step_id=3, capacity_Ah=soc_step * q / 2, v_limit_V=vmin)
         run.rest(3600.0, step_id=4)
         for j, c in enumerate(RATES):
@@ -53,7 +53,7 @@ def fitted():
 
 
 def test_fitted_factors_follow_the_pulse_sets(fitted):
-    truth, r = fitted
+    _, r = fitted
     cd = r.tests[0].current
     assert cd is not None and cd.fitted, r.flags
     assert any("current factors fitted on" in f for f in r.flags)

@@ -25,6 +25,7 @@ nothing there.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 
@@ -65,6 +66,17 @@ def _set_model(model, elements_: list[str], c_lo: float, c_from: float, x: np.nd
     return dataclasses.replace(model, current_dependence=cd)
 
 
+def _residual(x: np.ndarray, *, model, els: list[str], c_lo: float, c_from: float, samples: tuple,
+              kw: dict, meas: np.ndarray, ok: np.ndarray, w_prior: float) -> np.ndarray:
+    """Model minus measured voltage (mV) of one set with the factors ``exp(x)``, and the prior
+    terms ``w_prior * x``."""
+    from ..cell import ecm
+    tt, ii, orig = samples
+    m = _set_model(model, els, c_lo, c_from, x)
+    e = (ecm.simulate(m, tt, ii, **kw).voltage_V[orig][ok] - meas) * 1e3
+    return np.concatenate((np.nan_to_num(e, nan=1e3), w_prior * x))
+
+
 def fit_set_factors(result, test: TestAnalysis, cd: CurrentDependence, *, max_nfev: int = 10,
                     reference: bool = True) -> list[SetFactorFit]:
     """Per validated pulse set of *test* above the reference class (and, with *reference*, at
@@ -72,7 +84,6 @@ def fit_set_factors(result, test: TestAnalysis, cd: CurrentDependence, *, max_nf
     *result*'s table model follow it (module docstring).  Empty where *result* has no model."""
     from scipy.optimize import least_squares
 
-    from ..cell import ecm
     from .validation import edge_samples, pulse_sets
     model = getattr(result, "model", None)
     if model is None or test.steps is None or test.soc is None:
@@ -118,20 +129,17 @@ def fit_set_factors(result, test: TestAnalysis, cd: CurrentDependence, *, max_nf
         c_lo = max(float(np.percentile(sel, 2)) * 0.98, c_from * 1.01, 1e-6)
         ta = test.temperature_C
         t0 = float(Tm[a]) if Tm is not None and np.isfinite(Tm[a]) else ta
-        kw = dict(soc0=float(test.soc[a]), temperature0_C=t0, ambient_C=ta, thermal=use_thermal)
+        kw = {"soc0": float(test.soc[a]), "temperature0_C": t0, "ambient_C": ta, "thermal": use_thermal}
         meas = v[a:b]
         ok = np.isfinite(meas)
         n = int(ok.sum())
         if n < 20:
             continue
-        w_prior = PRIOR_MV * np.sqrt(n)
         # the samples :func:`.validation.simulate_rows` simulates, once per set
         tt, ii, orig = edge_samples(time[a:b], cur[a:b], starts - a)
-
-        def resid(x):
-            m = _set_model(model, els, c_lo, c_from, x)
-            e = (ecm.simulate(m, tt, ii, **kw).voltage_V[orig][ok] - meas[ok]) * 1e3
-            return np.concatenate((np.nan_to_num(e, nan=1e3), w_prior * x))
+        resid = functools.partial(_residual, model=model, els=els, c_lo=c_lo, c_from=c_from,
+                                  samples=(tt, ii, orig), kw=kw, meas=meas[ok], ok=ok,
+                                  w_prior=PRIOR_MV * np.sqrt(n))
 
         x0 = np.zeros(len(els))
         # the ratio factors as the start where they exist (at this SOC: the model's own lookup)
