@@ -29,6 +29,7 @@ import functools
 
 import numpy as np
 
+from ..errors import CyclerkitError
 from .analysis import TestAnalysis
 from .current import CLASS_RATIO, CurrentDependence, _class_of, elements, level_of_step
 
@@ -151,12 +152,13 @@ def fit_set_factors(result, test: TestAnalysis, cd: CurrentDependence, *, max_nf
                 r = float(look1[key] / look0[key])
             if np.isfinite(r) and r > 0:
                 x0[j] = np.clip(np.log(r), -np.log(FACTOR_BOUND) * 0.99, np.log(FACTOR_BOUND) * 0.99)
-        r_before = resid(x0)[:n]
         bound = np.log(FACTOR_BOUND)
         try:
+            r_before = resid(x0)[:n]
             sol = least_squares(resid, x0, bounds=(-bound, bound), method="trf", x_scale=0.3,
                                 diff_step=1e-3, max_nfev=max_nfev)
-        except (ValueError, np.linalg.LinAlgError):
+        except (CyclerkitError, ValueError, np.linalg.LinAlgError):
+            # a set the model cannot simulate keeps the ratio factors' neighbours
             continue
         r_after = sol.fun[:n]
         rb, ra = float(np.sqrt(np.mean(r_before ** 2))), float(np.sqrt(np.mean(r_after ** 2)))
