@@ -15,7 +15,7 @@ Physically sensible results, and the figures measured with this code
   the table averages the 0.5..6C pulses, 4C/6C read higher), thermal CT ~50 J/K,
   RT ~8 K/W; validation RMSE over the pulse sets with the current
   dependence (factors on R0..R2 and tau1..tau2 per C-rate and SOC, fitted on each pulse set
-  by simulating the table model): 12.4 / 9.0 / 7.7 / 6.5 / 6.4 mV at -20 / -10 / 0 / 10 /
+  by simulating the table model): 12.1 / 8.9 / 7.7 / 6.4 / 6.4 mV at -20 / -10 / 0 / 10 /
   25 degC (15.3 / 12.3 / 12.0 / 9.5 / 8.3 with the ratio factors of the set fits).
 * LG M50 5 Ah (.mat, one 10 s pulse + 10 s rest per record, 0..45 degC): no OCV
   and no SOC scale in these records, so only R0 per temperature: Ea ~7 kJ/mol from
@@ -163,8 +163,8 @@ def test_lgm50_r0_arrhenius():
 #: the HPPC file of each temperature (the names start with date and time, then a space)
 #: Validation RMSE over the pulse sets (mV) per temperature (-20, -10, 0, 10, 25 degC) with the
 #: current dependence written at every temperature (factors fitted per pulse set by simulating
-#: the table model, :mod:`cyclerkit.characterisation.current_fit`): measured 12.4 / 9.0 / 7.7 /
-#: 6.5 / 6.4, plus ~8 %.  Issue 12's target is <= 10 mV: met from -10 degC up, not at -20 degC
+#: the table model, :mod:`cyclerkit.characterisation.current_fit`): measured 12.1 / 8.9 / 7.7 /
+#: 6.4 / 6.4, plus ~8-12 %.  Issue 12's target is <= 10 mV: met from -10 degC up, not at -20 degC
 #: (the 1C / 2C sets there: a sub-second pair of ~0.4 V at 2C and a 20 min relaxation beyond
 #: tau2, which two pairs with current factors do not both follow; 13 mV after the per-set fit)
 PANA_PULSE_RMSE_MV = (13.5, 9.8, 8.4, 7.1, 7.0)

@@ -78,7 +78,7 @@ def _residual(x: np.ndarray, *, model, els: list[str], c_lo: float, c_from: floa
     return np.concatenate((np.nan_to_num(e, nan=1e3), w_prior * x))
 
 
-def fit_set_factors(result, test: TestAnalysis, cd: CurrentDependence, *, max_nfev: int = 10,
+def fit_set_factors(result, test: TestAnalysis, cd: CurrentDependence, *, max_nfev: int = 20,
                     reference: bool = True) -> list[SetFactorFit]:
     """Per validated pulse set of *test* above the reference class (and, with *reference*, at
     it: a factor from zero current on the tables' values), the current factors that make
