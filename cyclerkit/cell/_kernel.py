@@ -163,7 +163,7 @@ def _loop(mode, time, x, ta, s0, T0, h0, v0,
           cd_n, cd_axis, cd_tab, inv_cap,
           q, eta, use_h, hk, thermal_on, rt, inv_tc, follow_ambient,
           i_lo, i_hi, vmin, vmax,
-          cur, volt, soc, temp, hyst, vrc, heat, ocv, r0o, f_cur, f_volt, f_pow):
+          cur, volt, soc, temp, hyst, vrc, f_cur, f_volt, f_pow):
     """Simulate *n* samples in place into the output arrays (see module docstring).
 
     *mode* is :data:`CURRENT` (``x`` = cell current, A), :data:`POWER`
@@ -171,9 +171,12 @@ def _loop(mode, time, x, ta, s0, T0, h0, v0,
     sample k is held over ``time[k]..time[k + 1]`` (s); ``ta`` is the
     ambient (degC) per sample, or one value for all.  Currents and
     powers > 0 charge.  Returns nothing; the output arrays have length n
-    (``vrc``: (n_rc, n)), except those the mode does not fill: ``cur`` in
-    current mode, ``heat``, ``ocv``, ``r0o`` in the others.  At most
-    :data:`MAX_RC` RC pairs.
+    (``vrc``: (n_rc, n)), except those the mode does not fill: ``cur`` and
+    the limit flags in current mode.  At most :data:`MAX_RC` RC pairs.
+    The OCV, R0 and heat used at each sample are not stored: they are
+    functions of the stored states (:func:`cyclerkit.cell.simulate.derived`),
+    and three more outputs cost ~15 % of the loop's time (stores and the
+    first touch of 24 MB per 1e6 samples).
 
     The state of each RC pair (voltage, table values, continuation values
     of its exp/log) lives in scalars, not in small arrays: LLVM keeps them
@@ -389,11 +392,7 @@ def _loop(mode, time, x, ta, s0, T0, h0, v0,
         soc[k] = s
         temp[k] = T
         hyst[k] = h
-        if mode == CURRENT:
-            heat[k] = q_heat
-            ocv[k] = em
-            r0o[k] = r0
-        else:
+        if mode != CURRENT:
             cur[k] = i
         if k + 1 == n:
             break
@@ -433,19 +432,19 @@ def run(model: Any, mode: int, time_s: np.ndarray, x: np.ndarray, ta: np.ndarray
         vmax: float = math.inf) -> dict[str, np.ndarray]:
     """Run the loop on *model* (a :class:`~cyclerkit.cell.model.CellModel`);
     returns the output arrays by name: ``voltage``, ``soc``, ``temperature``,
-    ``h``, ``v_rc`` and, in current mode, ``heat``, ``ocv``, ``r0``, in the
-    others ``current``, ``current_limited``, ``voltage_limited``,
-    ``power_limited``."""
+    ``h``, ``v_rc`` and, in power and voltage mode, ``current``,
+    ``current_limited``, ``voltage_limited``, ``power_limited``."""
     if model.n_rc > MAX_RC:  # pragma: no cover - CellModel refuses more
         raise ValueError(f"the kernel carries at most {MAX_RC} RC pairs, got {model.n_rc}")
     n = x.size
     out = {name: np.empty(n) for name in ("voltage", "soc", "temperature", "h")}
     out["v_rc"] = np.empty((model.n_rc, n))
     # only what the mode fills (see _loop) is allocated at full length
-    for name in ("heat", "ocv", "r0") if mode == CURRENT else ("current",):
-        out[name] = np.empty(n)
+    driven = mode != CURRENT
+    if driven:
+        out["current"] = np.empty(n)
     for name in ("current_limited", "voltage_limited", "power_limited"):
-        out[name] = np.zeros(n if mode != CURRENT else 0, dtype=np.bool_)
+        out[name] = np.zeros(n if driven else 0, dtype=np.bool_)
     unused = np.empty(0)
     q = model.capacity_Ah * 3600.0
     hscale = model.hysteresis_soc_scale
@@ -457,6 +456,7 @@ def run(model: Any, mode: int, time_s: np.ndarray, x: np.ndarray, ta: np.ndarray
           1.0 / (q * hscale) if hscale > 0 else 0.0, bool(thermal_on), float(rt), float(inv_tc),
           bool(follow_ambient), float(i_lo), float(i_hi), float(vmin), float(vmax),
           out.get("current", unused), out["voltage"], out["soc"], out["temperature"], out["h"], out["v_rc"],
-          out.get("heat", unused), out.get("ocv", unused), out.get("r0", unused), out["current_limited"],
-          out["voltage_limited"], out["power_limited"])
+          out["current_limited"], out["voltage_limited"], out["power_limited"])
+    if not driven:
+        out["current"] = x
     return out

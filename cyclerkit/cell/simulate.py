@@ -30,7 +30,7 @@ METHOD.md §2; the paper's eqs. 6-8.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -45,20 +45,27 @@ class SimulationResult:
 
     Attributes
     ----------
-    time_s, current_A, voltage_V, soc, temperature_C, heat_W : ndarray (N,)
+    time_s, current_A, voltage_V, soc, temperature_C : ndarray (N,)
         Terminal voltage V, SOC (fraction, not clamped), cell temperature
-        degC, heat generation Ps W, at each sample.
+        degC, at each sample.
     v_rc_V : ndarray (n_rc, N)
         RC pair voltages at each sample, discharge-positive (the paper's Vk:
         the terminal voltage is ``ocv - sum(v_rc) + current*R0``).
-    ocv_V : ndarray (N,)
-        OCV used at each sample (hysteresis branch included).
     hysteresis_state : ndarray (N,)
         Hysteresis state h (-1 discharge branch .. +1 charge branch).
-    r0_ohm : ndarray (N,)
-        Series resistance used at each sample (current dependence included).
     thermal_iterations : int
         Passes over the record (1: the per-sample solve needs no fixed point).
+    model : CellModel or None
+        The model simulated (with *hysteresis*: whether its OCV branches were
+        used); what :attr:`ocv_V`, :attr:`r0_ohm` and :attr:`heat_W` are
+        evaluated with.
+    ocv_V, r0_ohm, heat_W : ndarray (N,) (properties)
+        OCV used at each sample (hysteresis branch included), series
+        resistance (current dependence included) and heat generation Ps, W.
+        They are functions of the states above (:func:`derived`), computed on
+        first access and kept: the solve does not store them (three more
+        outputs cost ~15 % of its time, 24 MB per 1e6 samples, for values
+        most callers never read).
     """
 
     time_s: np.ndarray
@@ -67,11 +74,34 @@ class SimulationResult:
     soc: np.ndarray
     temperature_C: np.ndarray
     v_rc_V: np.ndarray
-    heat_W: np.ndarray
-    ocv_V: np.ndarray
     hysteresis_state: np.ndarray
-    r0_ohm: np.ndarray
     thermal_iterations: int = 0
+    model: CellModel | None = field(default=None, repr=False, compare=False)
+    hysteresis: bool = True
+    _derived: dict = field(default_factory=dict, init=False, repr=False, compare=False)
+
+    def _get(self, name: str) -> np.ndarray:
+        if not self._derived:
+            if self.model is None:
+                raise DataError(f"{name} needs the model the result was simulated with (SimulationResult.model)")
+            self._derived.update(derived(self.model, self.soc, self.temperature_C, self.hysteresis_state,
+                                         self.current_A, self.v_rc_V, hysteresis=self.hysteresis))
+        return self._derived[name]
+
+    @property
+    def ocv_V(self) -> np.ndarray:
+        """OCV used at each sample, V (hysteresis branch included)."""
+        return self._get("ocv_V")
+
+    @property
+    def r0_ohm(self) -> np.ndarray:
+        """Series resistance used at each sample, ohm (current dependence included)."""
+        return self._get("r0_ohm")
+
+    @property
+    def heat_W(self) -> np.ndarray:
+        """Heat generation Ps = I^2 R0 + sum Vk^2 / Rk at each sample, W."""
+        return self._get("heat_W")
 
     def to_frame(self):
         """The run as a canonical cyclerkit DataFrame (``test_time_second``,
@@ -91,6 +121,41 @@ class SimulationResult:
         :func:`simulate` call that starts at that same instant."""
         return {"soc0": float(self.soc[-1]), "temperature0_C": float(self.temperature_C[-1]),
                 "v_rc0_V": self.v_rc_V[:, -1].copy(), "hysteresis0": float(self.hysteresis_state[-1])}
+
+
+def derived(model: CellModel, soc, temperature_C, h, current_A, v_rc_V, *, hysteresis: bool = True
+            ) -> dict[str, np.ndarray]:
+    """The OCV (V), R0 (ohm) and heat Ps (W) the simulators use at each
+    sample, from the states there (vectorised :meth:`CellModel.lookup`, the
+    same brackets and weights as the per-sample solve, equal to rounding).
+
+    Parameters
+    ----------
+    soc, temperature_C, h, current_A : array (N,)
+        SOC (fraction), cell temperature (degC), hysteresis state, current (A).
+    v_rc_V : array (n_rc, N)
+        RC voltages, V (discharge-positive).
+    hysteresis : bool
+        Whether the OCV branches are used (False: the mean OCV).
+
+    Returns
+    -------
+    dict
+        ``ocv_V``, ``r0_ohm``, ``heat_W``, each (N,).
+    """
+    i = np.asarray(current_A, dtype=float)
+    p = model.lookup(soc, temperature_C, current_A=i if model.current_dependence else None)
+    ocv = np.array(p["ocv_V"], dtype=float, copy=True).reshape(i.shape)
+    if hysteresis and model.has_hysteresis:
+        h = np.asarray(h, dtype=float)
+        up, down = h > 0.0, h < 0.0
+        ocv[up] += h[up] * (p["ocv_charge_V"][up] - ocv[up])
+        ocv[down] += h[down] * (ocv[down] - p["ocv_discharge_V"][down])
+    r0 = p["r0_ohm"]
+    heat = i * i * r0
+    for k in range(model.n_rc):
+        heat = heat + v_rc_V[k] * v_rc_V[k] / p[f"r{k + 1}_ohm"]
+    return {"ocv_V": ocv, "r0_ohm": r0, "heat_W": heat}
 
 
 def _as_series(x, n: int, name: str) -> np.ndarray:
@@ -202,8 +267,8 @@ def simulate(model: CellModel, time_s, current_A, *, soc0: float, temperature0_C
     out = _run(model, "CURRENT", t, cur, ta, soc0=soc0, T0=T0, v0=v0, hysteresis0=hysteresis0, thermal=thermal,
                hysteresis=hysteresis, temperature0_C=temperature0_C)
     return SimulationResult(time_s=t, current_A=cur, voltage_V=out["voltage"], soc=out["soc"],
-                            temperature_C=out["temperature"], v_rc_V=out["v_rc"], heat_W=out["heat"],
-                            ocv_V=out["ocv"], hysteresis_state=out["h"], r0_ohm=out["r0"], thermal_iterations=1)
+                            temperature_C=out["temperature"], v_rc_V=out["v_rc"], hysteresis_state=out["h"],
+                            thermal_iterations=1, model=model, hysteresis=bool(hysteresis))
 
 
 def _simulate_chunked(model, t, cur, ta, chunk, *, soc0, temperature0_C, thermal, hysteresis, v_rc0_V,
@@ -225,9 +290,8 @@ def _simulate_chunked(model, t, cur, ta, chunk, *, soc0, temperature0_C, thermal
         if not keep_t:
             state["temperature0_C"] = None
         a = b - 1
-    names = ("time_s", "current_A", "voltage_V", "soc", "temperature_C", "heat_W", "ocv_V",
-             "hysteresis_state", "r0_ohm")
+    names = ("time_s", "current_A", "voltage_V", "soc", "temperature_C", "hysteresis_state")
     cat = {k: np.concatenate([getattr(r, k)[d:] for r, d in parts]) for k in names}
     cat["v_rc_V"] = np.concatenate([r.v_rc_V[:, d:] for r, d in parts], axis=1)
-    return SimulationResult(**cat, thermal_iterations=1)
+    return SimulationResult(**cat, thermal_iterations=1, model=model, hysteresis=bool(hysteresis))
 
