@@ -156,12 +156,29 @@ def _factor(e, c_rate, base, ws, wl, multi_t, nsp, cd_n, cd_axis, cd_tab):
     return out
 
 
+def _val(item):
+    """An item of :func:`spec`: its length if a tuple, else itself."""
+    return len(item) if isinstance(item, tuple) else item
+
+
+if numba is not None:
+    from numba.core import types as _types
+    from numba.extending import overload
+
+    @overload(_val)
+    def _val_compiled(item):
+        if isinstance(item, _types.BaseTuple):
+            size = len(item)
+            return lambda item: size
+        return lambda item: item
+
+
 @_jit
-def _loop(mode, time, x, ta, s0, T0, h0, v0,
-          sp, s_lo, s_hi, tp, t_lo, t_hi, xp, multi_t, kelvin,
-          tau_tab, r_tab, ocv_tab, ea_r, has_ea,
+def _loop(spec, time, x, ta, s0, T0, h0, v0,
+          sp, s_lo, s_hi, tp, t_lo, t_hi, xp, kelvin,
+          tau_tab, r_tab, ocv_tab, ea_r,
           cd_n, cd_axis, cd_tab, inv_cap,
-          q, eta, use_h, hk, thermal_on, rt, inv_tc, follow_ambient,
+          q, eta, hk, rt, inv_tc,
           i_lo, i_hi, vmin, vmax,
           cur, volt, soc, temp, hyst, vrc, f_cur, f_volt, f_pow):
     """Simulate *n* samples in place into the output arrays (see module docstring).
@@ -182,18 +199,28 @@ def _loop(mode, time, x, ta, s0, T0, h0, v0,
     of its exp/log) lives in scalars, not in small arrays: LLVM keeps them
     in registers only if no store to an output array may alias them.
     """
+    # the configuration (see spec()); as compile-time constants, LLVM drops every
+    # branch the run does not take and keeps the rest of the loop in registers
+    mode = _val(spec[0])
+    nrc = _val(spec[1])
+    multi_t = _val(spec[2]) > 0
+    has_ea = _val(spec[3]) > 0
+    use_h = _val(spec[4]) > 0
+    thermal_on = _val(spec[5]) > 0
+    follow_ambient = _val(spec[6]) > 0
+    cd_present = _val(spec[7]) > 0
     n = x.size
-    nrc = tau_tab.shape[0]
     ta_step = 1 if ta.size > 1 else 0
     nsp = sp.size
     unsp = np.uint64(nsp)
     one = np.uint64(1)
     ntp = tp.size
     cd_any = False
-    for e in range(cd_n.size):
-        if cd_n[e] > 0:
-            cd_any = True
-    cd0 = cd_n[0] > 0
+    if cd_present:
+        for e in range(cd_n.size):
+            if cd_n[e] > 0:
+                cd_any = True
+    cd0 = cd_present and cd_n[0] > 0
     # per pair c (1..3): voltage, table tau and R, tau and R at the current, Ea/R
     v1 = v0[0] if nrc > 0 else 0.0
     v2 = v0[1] if nrc > 1 else 0.0
@@ -426,6 +453,31 @@ def _loop(mode, time, x, ta, s0, T0, h0, v0,
             T = ta[(k + 1) * ta_step]
 
 
+#: records of at least this many samples run a loop compiled for their configuration (see spec())
+SPECIALISE_FROM = 1 << 16
+
+
+def spec(mode: int, n_rc: int, multi_t: bool, has_ea: bool, current_dependence: bool, use_h: bool,
+         thermal_on: bool, follow_ambient: bool, *, constant: bool) -> tuple:
+    """The run's configuration as :func:`_loop` takes it: mode, RC pairs,
+    then 0/1 flags.
+
+    With *constant*, each item is a tuple whose *length* is its value: numba
+    compiles a loop per distinct argument type and a tuple's length is part
+    of its type, so the configuration becomes constants of that loop (about
+    15 % faster than testing the flags at run time, which keeps every
+    configuration's values alive at once, but each configuration is
+    compiled on its first use, some seconds, then cached).  Otherwise plain
+    integers: one loop, compiled once, serves every configuration.
+    :func:`run` takes the constant form for records of
+    :data:`SPECIALISE_FROM` samples or more, where the gain repays the
+    compilation."""
+    items = (mode, n_rc, multi_t, has_ea, use_h, thermal_on, follow_ambient, current_dependence)
+    if constant:
+        return tuple((0,) * int(v) for v in items)
+    return tuple(int(v) for v in items)
+
+
 def run(model: Any, mode: int, time_s: np.ndarray, x: np.ndarray, ta: np.ndarray, *, soc0: float, T0: float,
         h0: float, v0: np.ndarray, use_h: bool, thermal_on: bool, follow_ambient: bool,
         i_lo: float = -math.inf, i_hi: float = math.inf, vmin: float = -math.inf,
@@ -451,10 +503,12 @@ def run(model: Any, mode: int, time_s: np.ndarray, x: np.ndarray, ta: np.ndarray
     rt = model.thermal_resistance_K_per_W or 0.0
     inv_tc = 1.0 / (rt * model.heat_capacity_J_per_K) if thermal_on else 0.0
     c = np.ascontiguousarray
-    _loop(int(mode), c(time_s, dtype=float), c(x, dtype=float), c(ta, dtype=float), float(soc0), float(T0), float(h0),
-          c(v0, dtype=float), *model._kernel_tables, q, float(model.coulombic_efficiency), bool(use_h),
-          1.0 / (q * hscale) if hscale > 0 else 0.0, bool(thermal_on), float(rt), float(inv_tc),
-          bool(follow_ambient), float(i_lo), float(i_hi), float(vmin), float(vmax),
+    flags = spec(int(mode), model.n_rc, *model._kernel_flags, bool(use_h), bool(thermal_on), bool(follow_ambient),
+                 constant=n >= SPECIALISE_FROM)
+    _loop(flags, c(time_s, dtype=float), c(x, dtype=float), c(ta, dtype=float), float(soc0), float(T0), float(h0),
+          c(v0, dtype=float), *model._kernel_tables, q, float(model.coulombic_efficiency),
+          1.0 / (q * hscale) if hscale > 0 else 0.0, float(rt), float(inv_tc),
+          float(i_lo), float(i_hi), float(vmin), float(vmax),
           out.get("current", unused), out["voltage"], out["soc"], out["temperature"], out["h"], out["v_rc"],
           out["current_limited"], out["voltage_limited"], out["power_limited"])
     if not driven:

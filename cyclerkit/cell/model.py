@@ -325,9 +325,12 @@ class CellModel:
         #: positional arguments of cyclerkit.cell._kernel's loop describing this model
         c = np.ascontiguousarray
         self._kernel_tables = (c(soc_p), self._soc_range[0], self._soc_range[1], c(t_p), self._t_range[0],
-                               self._t_range[1], c(self._x_p), multi_t, KELVIN, self._tau_tab, self._r_tab,
-                               self._ocv_tab, c(self._ea / R_GAS), bool(np.any(self._ea != 0)), self._cd_n,
+                               self._t_range[1], c(self._x_p), KELVIN, self._tau_tab, self._r_tab,
+                               self._ocv_tab, c(self._ea / R_GAS), self._cd_n,
                                self._cd_axis, self._cd_tab, 1.0 / self.capacity_Ah)
+        #: the model's part of the kernel's configuration (compile-time constants there): more than one
+        #: table temperature, an activation energy, current dependence
+        self._kernel_flags = (multi_t, bool(np.any(self._ea != 0)), bool(np.any(self._cd_n > 0)))
 
     # ------------------------------------------------------------ properties
     @property
