@@ -245,3 +245,54 @@ def test_scalar_ambient_equals_the_same_ambient_per_sample(thermal):
         ramp = np.linspace(10.0, 40.0, t.size)
         np.testing.assert_array_equal(simulate(cell, t, cur, soc0=0.5, ambient_C=ramp, thermal=False).temperature_C,
                                       ramp)
+
+
+def _specialised_signatures():
+    from cyclerkit.cell import _kernel
+    return {sig for sig in _kernel._loop.signatures if str(sig[0]).startswith("Tuple(")}
+
+
+def test_long_records_run_a_loop_specialised_for_their_configuration(monkeypatch):
+    # records of SPECIALISE_FROM samples or more run a loop compiled with the configuration as
+    # constants: the same results as the generic loop (which the tests above hold to the reference)
+    from cyclerkit.cell import _kernel
+    rng = np.random.default_rng(8)
+    cell = reference_cell("nmc", n_rc=2)
+    t = _record(rng, 800)
+    cur = np.repeat(rng.uniform(-9.0, 6.0, 40), 20)
+    assert t.size < _kernel.SPECIALISE_FROM
+    generic = simulate(cell, t, cur, soc0=0.5, ambient_C=5.0, hysteresis0=-0.4)
+    import numba
+    # mode, RC pairs, several temperatures, Ea, current dependence, hysteresis, thermal, follow ambient
+    config = numba.typeof(_kernel.spec(_kernel.CURRENT, 2, True, True, False, True, True, False, constant=True))
+    monkeypatch.setattr(_kernel, "SPECIALISE_FROM", 0)
+    special = simulate(cell, t, cur, soc0=0.5, ambient_C=5.0, hysteresis0=-0.4)
+    assert config in {sig[0] for sig in _specialised_signatures()}      # the specialised loop ran
+    for name in ("voltage_V", "soc", "temperature_C", "hysteresis_state", "v_rc_V"):
+        np.testing.assert_allclose(getattr(special, name), getattr(generic, name), rtol=1e-14, atol=1e-15)
+    assert special.temperature_C.max() > 5.5 and np.ptp(special.hysteresis_state) > 1.0
+
+
+@pytest.fixture
+def specialised(monkeypatch):
+    from cyclerkit.cell import _kernel
+    monkeypatch.setattr(_kernel, "SPECIALISE_FROM", 0)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("chem, n_rc, ambient", CASES)
+def test_specialised_loops_equal_reference_loop(specialised, chem, n_rc, ambient):
+    # every mode through loops compiled per configuration (one compilation each: slow)
+    test_current_mode_equals_reference_loop(chem, n_rc, ambient)
+    if (chem, n_rc, ambient) in CASES[:3]:
+        test_power_mode_with_limits_equals_reference_loop(chem, n_rc, ambient)
+
+
+@pytest.mark.slow
+def test_specialised_loops_other_modes_equal_reference_loop(specialised):
+    test_voltage_mode_equals_reference_loop()
+    test_current_dependent_resistance_equals_reference_loop()
+    test_two_level_pulse_with_current_dependence_by_hand()
+    test_current_dependent_time_constant_by_hand()
+    for thermal in (True, False):
+        test_scalar_ambient_equals_the_same_ambient_per_sample(thermal)

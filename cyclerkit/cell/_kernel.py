@@ -57,6 +57,8 @@ MAX_RC = 3
 _CD_ITERATIONS = 60
 #: |argument change| below which exp and log are continued by a series
 _NEAR = 1e-3
+#: |relative change| of a log's argument below which its first-order term is exact to rounding
+_TINY = 2.0 ** -26
 
 # error_model="numpy": no zero-division checks (every divisor is a validated
 # positive table value or a non-zero sum); contract: fused multiply-adds,
@@ -76,7 +78,10 @@ def _exp_near(z, x0, e0):
     while z is within :data:`_NEAR` of x0, else exact (and the new x0, e0)."""
     d = z - x0
     if -_NEAR < d < _NEAR:
-        return e0 * (1.0 + d * (1.0 + d * (0.5 + d * (1.0 / 6.0 + d * (1.0 / 24.0))))), x0, e0
+        # Estrin's scheme: three multiply-adds deep instead of Horner's five (the loop
+        # waits for this result: the temperature feeds back through the resistances)
+        d2 = d * d
+        return e0 * ((1.0 + d) + d2 * ((0.5 + d * (1.0 / 6.0)) + d2 * (1.0 / 24.0))), x0, e0
     v = math.exp(z)
     return v, z, v
 
@@ -87,8 +92,13 @@ def _log_near(r, inv0, l0):
     l0 = log(1/inv0) while r is within a relative :data:`_NEAR` of it
     (log1p series), else exact (and the new inv0, l0)."""
     u = r * inv0 - 1.0
+    if -_TINY < u < _TINY:
+        # u^2/2 < 2^-53: below rounding (a ratio that does not move with SOC, as
+        # for tables that scale with temperature as a whole)
+        return l0 + u, inv0, l0
     if -_NEAR < u < _NEAR:
-        return l0 + u * (1.0 - u * (0.5 - u * (1.0 / 3.0 - u * (0.25 - u * 0.2)))), inv0, l0
+        u2 = u * u
+        return l0 + (u * (1.0 - 0.5 * u) + (u2 * u) * ((1.0 / 3.0 - 0.25 * u) + 0.2 * u2)), inv0, l0
     v = math.log(r)
     return v, 1.0 / r, v
 
