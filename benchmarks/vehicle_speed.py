@@ -16,7 +16,9 @@ Times, in one process:
   2-RC, SOC and temperature lookup, thermal model on), and
   :func:`cyclerkit.cell.simulate_power` on the same samples;
 * the first-call cost of the compiled kernel in a fresh interpreter, with an
-  empty kernel cache (compilation) and with the cache filled (loading).
+  empty kernel cache (compilation) and with the cache filled (loading), and
+  that of the first long record (>= ``_kernel.SPECIALISE_FROM`` samples),
+  which runs a loop compiled for its configuration.
 
 The machine is shared, so absolute times vary by a factor of several between
 runs.  Times are therefore CPU time of this process (``time.process_time``,
@@ -99,16 +101,21 @@ simulate(cell, t, -1.0, soc0=0.5)
 simulate_power(cell, t, -3.0, soc0=0.5)
 simulate_voltage(cell, t, 4.0, soc0=0.5)
 t2 = time.perf_counter()
-print(f"{t1 - t0:.4f} {t2 - t1:.4f}")
+from cyclerkit.cell import _kernel
+t = np.arange(float(_kernel.SPECIALISE_FROM))
+simulate(cell, t, -1.0, soc0=0.5)
+t3 = time.perf_counter()
+print(f"{t1 - t0:.4f} {t2 - t1:.4f} {t3 - t2:.4f}")
 """
 
 
-def _first_call(cache_dir: str) -> tuple[float, float]:
-    """(import s, first calls s) in a fresh interpreter using *cache_dir* as the kernel cache."""
+def _first_call(cache_dir: str) -> tuple[float, float, float]:
+    """(import s, first calls s, first call on a long record s) in a fresh
+    interpreter using *cache_dir* as the kernel cache."""
     env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir, PYTHONPATH=str(ROOT))
     out = subprocess.run([sys.executable, "-c", _FIRST_CALL], env=env, capture_output=True, text=True,
                          check=True).stdout.split()
-    return float(out[0]), float(out[1])
+    return float(out[0]), float(out[1]), float(out[2])
 
 
 def _fastsim(cycle, repeats: int) -> tuple[str, float | None, float | None]:
@@ -181,11 +188,12 @@ def main() -> None:
 
     if not args.no_compile:
         with tempfile.TemporaryDirectory() as cache:
-            imp_cold, first_cold = _first_call(cache)
-            imp_warm, first_warm = _first_call(cache)
+            imp_cold, first_cold, long_cold = _first_call(cache)
+            imp_warm, first_warm, long_warm = _first_call(cache)
         print(f"first call in a fresh interpreter (simulate + simulate_power + simulate_voltage, 100 samples): "
               f"{first_cold:.2f} s with an empty kernel cache (compilation), {first_warm:.3f} s with the cache "
-              f"filled; import {imp_warm:.2f} s\n")
+              f"filled; import {imp_warm:.2f} s; then simulate on a long record (the loop specialised for its "
+              f"configuration): {long_cold:.2f} s / {long_warm:.3f} s\n")
 
     cell = CellModel.from_parameters(CELL)
     udds = load_cycle("udds")

@@ -25,10 +25,25 @@ continuation values) lives in scalars, not in small arrays, for up to
 are reloaded after every store to an output array that might alias them.
 The per-sample helpers take values, never arrays (a call with arrays that
 is not inlined costs a reference-count round trip per array), and the two
-that LLVM would not inline are inlined in numba's IR.
+that LLVM would not inline are inlined in numba's IR.  The series are
+evaluated by Estrin's scheme: the temperature feeds back through the
+resistances' exp into the heat, a chain the loop waits for every sample.
+The loop stores only the states and the voltage (the OCV, R0 and heat are
+functions of them, evaluated when asked for: :func:`cyclerkit.cell.simulate.derived`).
+Records of :data:`SPECIALISE_FROM` samples or more run a copy of the loop
+compiled for their configuration (:func:`spec`: mode, RC pairs and flags as
+compile-time constants), about 15 % faster than the generic loop that
+serves every configuration; shorter records run the generic one, so that
+many small simulations (tests, schedule emulation) compile once.
+
+On the issue 11 benchmark (reference NMC cell, 2 RC, 5 temperatures, Ea,
+hysteresis, thermal; 1e6 samples; loaded 2-core machine) the loop went from
+~105 ms to ~78 ms with its outputs allocated beforehand; a call of
+:func:`~cyclerkit.cell.simulate` takes ~20 ms more, most of it the first
+touch of the 48 MB of output arrays.
 
 numba is imported with this module, which the simulators import on their
-first call (importing the cell wing stays cheap).  The loop is compiled once
+first call (importing the cell wing stays cheap).  Each loop is compiled once
 per machine and then loaded from numba's on-disk cache (``cache=True``); set
 ``NUMBA_DISABLE_JIT=1`` to step through it as plain Python (which is also
 what runs, slowly and with a warning, where numba is not installed).
