@@ -92,6 +92,9 @@ def _exp_near(z, x0, e0):
     """(exp(z), x0, e0): continued from the last exact value e0 = exp(x0)
     while z is within :data:`_NEAR` of x0, else exact (and the new x0, e0)."""
     d = z - x0
+    if d == 0.0:
+        # the same argument again (a held current and time step, a rest): exp(x0) itself
+        return e0, x0, e0
     if -_NEAR < d < _NEAR:
         # Estrin's scheme: three multiply-adds deep instead of Horner's five (the loop
         # waits for this result: the temperature feeds back through the resistances)
