@@ -38,7 +38,7 @@ many small simulations (tests, schedule emulation) compile once.
 
 On the issue 11 benchmark (reference NMC cell, 2 RC, 5 temperatures, Ea,
 hysteresis, thermal; 1e6 samples; loaded 2-core machine) the loop went from
-~105 ms to ~78 ms with its outputs allocated beforehand; a call of
+~105 ms to ~72 ms with its outputs allocated beforehand; a call of
 :func:`~cyclerkit.cell.simulate` takes ~20 ms more, most of it the first
 touch of the 48 MB of output arrays.
 
