@@ -25,10 +25,25 @@ continuation values) lives in scalars, not in small arrays, for up to
 are reloaded after every store to an output array that might alias them.
 The per-sample helpers take values, never arrays (a call with arrays that
 is not inlined costs a reference-count round trip per array), and the two
-that LLVM would not inline are inlined in numba's IR.
+that LLVM would not inline are inlined in numba's IR.  The series are
+evaluated by Estrin's scheme: the temperature feeds back through the
+resistances' exp into the heat, a chain the loop waits for every sample.
+The loop stores only the states and the voltage (the OCV, R0 and heat are
+functions of them, evaluated when asked for: :func:`cyclerkit.cell.simulate.derived`).
+Records of :data:`SPECIALISE_FROM` samples or more run a copy of the loop
+compiled for their configuration (:func:`spec`: mode, RC pairs and flags as
+compile-time constants), about 15 % faster than the generic loop that
+serves every configuration; shorter records run the generic one, so that
+many small simulations (tests, schedule emulation) compile once.
+
+On the issue 11 benchmark (reference NMC cell, 2 RC, 5 temperatures, Ea,
+hysteresis, thermal; 1e6 samples; loaded 2-core machine) the loop went from
+~105 ms to ~72 ms with its outputs allocated beforehand; a call of
+:func:`~cyclerkit.cell.simulate` takes ~20 ms more, most of it the first
+touch of the 48 MB of output arrays.
 
 numba is imported with this module, which the simulators import on their
-first call (importing the cell wing stays cheap).  The loop is compiled once
+first call (importing the cell wing stays cheap).  Each loop is compiled once
 per machine and then loaded from numba's on-disk cache (``cache=True``); set
 ``NUMBA_DISABLE_JIT=1`` to step through it as plain Python (which is also
 what runs, slowly and with a warning, where numba is not installed).
@@ -57,6 +72,8 @@ MAX_RC = 3
 _CD_ITERATIONS = 60
 #: |argument change| below which exp and log are continued by a series
 _NEAR = 1e-3
+#: |relative change| of a log's argument below which its first-order term is exact to rounding
+_TINY = 2.0 ** -26
 
 # error_model="numpy": no zero-division checks (every divisor is a validated
 # positive table value or a non-zero sum); contract: fused multiply-adds,
@@ -75,8 +92,14 @@ def _exp_near(z, x0, e0):
     """(exp(z), x0, e0): continued from the last exact value e0 = exp(x0)
     while z is within :data:`_NEAR` of x0, else exact (and the new x0, e0)."""
     d = z - x0
+    if d == 0.0:
+        # the same argument again (a held current and time step, a rest): exp(x0) itself
+        return e0, x0, e0
     if -_NEAR < d < _NEAR:
-        return e0 * (1.0 + d * (1.0 + d * (0.5 + d * (1.0 / 6.0 + d * (1.0 / 24.0))))), x0, e0
+        # Estrin's scheme: three multiply-adds deep instead of Horner's five (the loop
+        # waits for this result: the temperature feeds back through the resistances)
+        d2 = d * d
+        return e0 * ((1.0 + d) + d2 * ((0.5 + d * (1.0 / 6.0)) + d2 * (1.0 / 24.0))), x0, e0
     v = math.exp(z)
     return v, z, v
 
@@ -87,8 +110,13 @@ def _log_near(r, inv0, l0):
     l0 = log(1/inv0) while r is within a relative :data:`_NEAR` of it
     (log1p series), else exact (and the new inv0, l0)."""
     u = r * inv0 - 1.0
+    if -_TINY < u < _TINY:
+        # u^2/2 < 2^-53: below rounding (a ratio that does not move with SOC, as
+        # for tables that scale with temperature as a whole)
+        return l0 + u, inv0, l0
     if -_NEAR < u < _NEAR:
-        return l0 + u * (1.0 - u * (0.5 - u * (1.0 / 3.0 - u * (0.25 - u * 0.2)))), inv0, l0
+        u2 = u * u
+        return l0 + (u * (1.0 - 0.5 * u) + (u2 * u) * ((1.0 / 3.0 - 0.25 * u) + 0.2 * u2)), inv0, l0
     v = math.log(r)
     return v, 1.0 / r, v
 
@@ -156,14 +184,31 @@ def _factor(e, c_rate, base, ws, wl, multi_t, nsp, cd_n, cd_axis, cd_tab):
     return out
 
 
+def _val(item):
+    """An item of :func:`spec`: its length if a tuple, else itself."""
+    return len(item) if isinstance(item, tuple) else item
+
+
+if numba is not None:
+    from numba.core import types as _types
+    from numba.extending import overload
+
+    @overload(_val)
+    def _val_compiled(item):
+        if isinstance(item, _types.BaseTuple):
+            size = len(item)
+            return lambda item: size
+        return lambda item: item
+
+
 @_jit
-def _loop(mode, time, x, ta, s0, T0, h0, v0,
-          sp, s_lo, s_hi, tp, t_lo, t_hi, xp, multi_t, kelvin,
-          tau_tab, r_tab, ocv_tab, ea_r, has_ea,
+def _loop(spec, time, x, ta, s0, T0, h0, v0,
+          sp, s_lo, s_hi, tp, t_lo, t_hi, xp, kelvin,
+          tau_tab, r_tab, ocv_tab, ea_r,
           cd_n, cd_axis, cd_tab, inv_cap,
-          q, eta, use_h, hk, thermal_on, rt, inv_tc, follow_ambient,
+          q, eta, hk, rt, inv_tc,
           i_lo, i_hi, vmin, vmax,
-          cur, volt, soc, temp, hyst, vrc, heat, ocv, r0o, f_cur, f_volt, f_pow):
+          cur, volt, soc, temp, hyst, vrc, f_cur, f_volt, f_pow):
     """Simulate *n* samples in place into the output arrays (see module docstring).
 
     *mode* is :data:`CURRENT` (``x`` = cell current, A), :data:`POWER`
@@ -171,26 +216,39 @@ def _loop(mode, time, x, ta, s0, T0, h0, v0,
     sample k is held over ``time[k]..time[k + 1]`` (s); ``ta`` is the
     ambient (degC) per sample, or one value for all.  Currents and
     powers > 0 charge.  Returns nothing; the output arrays have length n
-    (``vrc``: (n_rc, n)), except those the mode does not fill: ``cur`` in
-    current mode, ``heat``, ``ocv``, ``r0o`` in the others.  At most
-    :data:`MAX_RC` RC pairs.
+    (``vrc``: (n_rc, n)), except those the mode does not fill: ``cur`` and
+    the limit flags in current mode.  At most :data:`MAX_RC` RC pairs.
+    The OCV, R0 and heat used at each sample are not stored: they are
+    functions of the stored states (:func:`cyclerkit.cell.simulate.derived`),
+    and three more outputs cost ~15 % of the loop's time (stores and the
+    first touch of 24 MB per 1e6 samples).
 
     The state of each RC pair (voltage, table values, continuation values
     of its exp/log) lives in scalars, not in small arrays: LLVM keeps them
     in registers only if no store to an output array may alias them.
     """
+    # the configuration (see spec()); as compile-time constants, LLVM drops every
+    # branch the run does not take and keeps the rest of the loop in registers
+    mode = _val(spec[0])
+    nrc = _val(spec[1])
+    multi_t = _val(spec[2]) > 0
+    has_ea = _val(spec[3]) > 0
+    use_h = _val(spec[4]) > 0
+    thermal_on = _val(spec[5]) > 0
+    follow_ambient = _val(spec[6]) > 0
+    cd_present = _val(spec[7]) > 0
     n = x.size
-    nrc = tau_tab.shape[0]
     ta_step = 1 if ta.size > 1 else 0
     nsp = sp.size
     unsp = np.uint64(nsp)
     one = np.uint64(1)
     ntp = tp.size
     cd_any = False
-    for e in range(cd_n.size):
-        if cd_n[e] > 0:
-            cd_any = True
-    cd0 = cd_n[0] > 0
+    if cd_present:
+        for e in range(cd_n.size):
+            if cd_n[e] > 0:
+                cd_any = True
+    cd0 = cd_present and cd_n[0] > 0
     # per pair c (1..3): voltage, table tau and R, tau and R at the current, Ea/R
     v1 = v0[0] if nrc > 0 else 0.0
     v2 = v0[1] if nrc > 1 else 0.0
@@ -389,11 +447,7 @@ def _loop(mode, time, x, ta, s0, T0, h0, v0,
         soc[k] = s
         temp[k] = T
         hyst[k] = h
-        if mode == CURRENT:
-            heat[k] = q_heat
-            ocv[k] = em
-            r0o[k] = r0
-        else:
+        if mode != CURRENT:
             cur[k] = i
         if k + 1 == n:
             break
@@ -427,36 +481,64 @@ def _loop(mode, time, x, ta, s0, T0, h0, v0,
             T = ta[(k + 1) * ta_step]
 
 
+#: records of at least this many samples run a loop compiled for their configuration (see spec())
+SPECIALISE_FROM = 1 << 16
+
+
+def spec(mode: int, n_rc: int, multi_t: bool, has_ea: bool, current_dependence: bool, use_h: bool,
+         thermal_on: bool, follow_ambient: bool, *, constant: bool) -> tuple:
+    """The run's configuration as :func:`_loop` takes it: mode, RC pairs,
+    then 0/1 flags.
+
+    With *constant*, each item is a tuple whose *length* is its value: numba
+    compiles a loop per distinct argument type and a tuple's length is part
+    of its type, so the configuration becomes constants of that loop (about
+    15 % faster than testing the flags at run time, which keeps every
+    configuration's values alive at once, but each configuration is
+    compiled on its first use, some seconds, then cached).  Otherwise plain
+    integers: one loop, compiled once, serves every configuration.
+    :func:`run` takes the constant form for records of
+    :data:`SPECIALISE_FROM` samples or more, where the gain repays the
+    compilation."""
+    items = (mode, n_rc, multi_t, has_ea, use_h, thermal_on, follow_ambient, current_dependence)
+    if constant:
+        return tuple((0,) * int(v) for v in items)
+    return tuple(int(v) for v in items)
+
+
 def run(model: Any, mode: int, time_s: np.ndarray, x: np.ndarray, ta: np.ndarray, *, soc0: float, T0: float,
         h0: float, v0: np.ndarray, use_h: bool, thermal_on: bool, follow_ambient: bool,
         i_lo: float = -math.inf, i_hi: float = math.inf, vmin: float = -math.inf,
         vmax: float = math.inf) -> dict[str, np.ndarray]:
     """Run the loop on *model* (a :class:`~cyclerkit.cell.model.CellModel`);
     returns the output arrays by name: ``voltage``, ``soc``, ``temperature``,
-    ``h``, ``v_rc`` and, in current mode, ``heat``, ``ocv``, ``r0``, in the
-    others ``current``, ``current_limited``, ``voltage_limited``,
-    ``power_limited``."""
+    ``h``, ``v_rc`` and, in power and voltage mode, ``current``,
+    ``current_limited``, ``voltage_limited``, ``power_limited``."""
     if model.n_rc > MAX_RC:  # pragma: no cover - CellModel refuses more
         raise ValueError(f"the kernel carries at most {MAX_RC} RC pairs, got {model.n_rc}")
     n = x.size
     out = {name: np.empty(n) for name in ("voltage", "soc", "temperature", "h")}
     out["v_rc"] = np.empty((model.n_rc, n))
     # only what the mode fills (see _loop) is allocated at full length
-    for name in ("heat", "ocv", "r0") if mode == CURRENT else ("current",):
-        out[name] = np.empty(n)
+    driven = mode != CURRENT
+    if driven:
+        out["current"] = np.empty(n)
     for name in ("current_limited", "voltage_limited", "power_limited"):
-        out[name] = np.zeros(n if mode != CURRENT else 0, dtype=np.bool_)
+        out[name] = np.zeros(n if driven else 0, dtype=np.bool_)
     unused = np.empty(0)
     q = model.capacity_Ah * 3600.0
     hscale = model.hysteresis_soc_scale
     rt = model.thermal_resistance_K_per_W or 0.0
     inv_tc = 1.0 / (rt * model.heat_capacity_J_per_K) if thermal_on else 0.0
     c = np.ascontiguousarray
-    _loop(int(mode), c(time_s, dtype=float), c(x, dtype=float), c(ta, dtype=float), float(soc0), float(T0), float(h0),
-          c(v0, dtype=float), *model._kernel_tables, q, float(model.coulombic_efficiency), bool(use_h),
-          1.0 / (q * hscale) if hscale > 0 else 0.0, bool(thermal_on), float(rt), float(inv_tc),
-          bool(follow_ambient), float(i_lo), float(i_hi), float(vmin), float(vmax),
+    flags = spec(int(mode), model.n_rc, *model._kernel_flags, bool(use_h), bool(thermal_on), bool(follow_ambient),
+                 constant=n >= SPECIALISE_FROM)
+    _loop(flags, c(time_s, dtype=float), c(x, dtype=float), c(ta, dtype=float), float(soc0), float(T0), float(h0),
+          c(v0, dtype=float), *model._kernel_tables, q, float(model.coulombic_efficiency),
+          1.0 / (q * hscale) if hscale > 0 else 0.0, float(rt), float(inv_tc),
+          float(i_lo), float(i_hi), float(vmin), float(vmax),
           out.get("current", unused), out["voltage"], out["soc"], out["temperature"], out["h"], out["v_rc"],
-          out.get("heat", unused), out.get("ocv", unused), out.get("r0", unused), out["current_limited"],
-          out["voltage_limited"], out["power_limited"])
+          out["current_limited"], out["voltage_limited"], out["power_limited"])
+    if not driven:
+        out["current"] = x
     return out
