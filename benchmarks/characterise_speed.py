@@ -10,6 +10,11 @@
 2. Times ``ecm.simulate`` (2-RC, SOC/temperature lookup, thermal) on 1,000,000
    samples -- target well over 1e6 samples/s.
 
+The figure is the best of ``--repeat`` runs (default 2): the first run in a
+fresh environment also compiles the numba simulation kernels (cached on disk
+afterwards; ``vehicle_speed.py`` prints that first-call cost), which is not the
+characterisation's speed.  The first run's time is printed too.
+
 Run: ``python benchmarks/characterise_speed.py [--rows N]``.  Prints the figures.
 """
 from __future__ import annotations
@@ -24,7 +29,7 @@ import numpy as np
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--rows", type=int, default=1_000_000, help="target rows of the pulse test")
-    ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--repeat", type=int, default=2, help="runs; the best is the figure (default 2)")
     args = ap.parse_args(argv)
 
     from cyclerkit.cell import ecm, synthetic as syn
@@ -43,6 +48,7 @@ def main(argv=None) -> int:
           f"(generated in {t_gen:.2f} s)")
 
     best = best_cpu = np.inf
+    first = None
     stages: list[tuple[str, float]] = []
     for _ in range(args.repeat):
         marks: list[tuple[str, float]] = []
@@ -55,6 +61,7 @@ def main(argv=None) -> int:
                                    (label, time.perf_counter(), time.process_time())))
             el, cpu = time.perf_counter() - t0, time.process_time() - c0
         best_cpu = min(best_cpu, cpu)
+        first = el if first is None else first
         if el < best:
             best = el
             stages = [(lab, t1 - t_prev, c1 - c_prev) for (_, t_prev, c_prev), (lab, t1, c1) in zip(marks, marks[1:])]
@@ -64,6 +71,9 @@ def main(argv=None) -> int:
           f"{len(res.tests[0].rc_fits)} RC fits, {len(res.tests[0].r0_points)} R0 edges, "
           f"validation RMSE {res.validation['rmse_mV'].iloc[0]:.2f} mV")
     print("  stages (wall / CPU): " + ", ".join(f"{lab} {dt:.2f} / {dc:.2f} s" for lab, dt, dc in stages))
+    if args.repeat > 1:
+        print(f"  first of {args.repeat} runs: {first:.2f} s wall (with any numba kernel compilation an empty "
+              "cache needs)")
     j = int(np.argmin(np.abs(tab["soc"] - 0.5)))
     print(f"  at SOC 0.5: R0 {tab['r0_ohm'][j] * 1e3:.2f} mOhm, R1 {tab['r1_ohm'][j] * 1e3:.2f} mOhm, "
           f"tau1 {tab['tau1_s'][j]:.1f} s, R2 {tab['r2_ohm'][j] * 1e3:.2f} mOhm, tau2 {tab['tau2_s'][j]:.0f} s")
