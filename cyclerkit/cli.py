@@ -149,6 +149,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.debug:
             raise
         return _report_error(args, exc, 1)
+    except Exception as exc:  # a bug: one line that says so, the traceback with --debug
+        if args.debug:
+            raise
+        return _report_error(args, RuntimeError(
+            f"internal error in '{args.command}' ({type(exc).__name__}: {exc}); this is a cyclerkit bug: rerun with "
+            "--debug for the traceback and report it"), 70)
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)

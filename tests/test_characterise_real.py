@@ -187,6 +187,28 @@ def test_cli_record_glob_is_the_api_record_glob(tmp_path, capsys):
     assert f"R0 {1e3 * r.tests[0].table['r0_ohm'].min():.4g}" in text   # the CLI's table is the API's
 
 
+def test_a_real_diagnostic_record_with_a_degenerate_pulse_set_is_characterised():
+    """A Maccor diagnostic record (BEEP's xTESLADIAG) has a pulse set whose model terms are not
+    finite at the start values: that set is skipped, not a ValueError from inside scipy."""
+    path = str(shared_file("real_exports/maccor", "xTESLADIAG_000019_CH70.070"))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        r = characterise([path])
+    assert r.tests[0].table is not None and np.isfinite(r.tests[0].table["r0_ohm"]).any()
+
+
+def test_an_internal_error_is_one_line_with_status_70(monkeypatch, capsys):
+    from cyclerkit import cli
+    from cyclerkit.commands import characterise as cmd
+
+    def broken(args):
+        raise ZeroDivisionError("x")
+    monkeypatch.setattr(cmd, "run", broken)
+    assert cli.main(["characterise", "no_such.csv"]) == 70
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "internal error in 'characterise' (ZeroDivisionError: x)" in err
+
+
 #: the HPPC file of each temperature (the names start with date and time, then a space)
 #: Validation RMSE over the pulse sets (mV) per temperature (-20, -10, 0, 10, 25 degC) with the
 #: current dependence written at every temperature (factors fitted per pulse set by simulating

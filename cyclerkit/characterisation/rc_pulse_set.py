@@ -476,7 +476,12 @@ def fit_pulse_set(time_s: np.ndarray, current_A: np.ndarray, voltage_V: np.ndarr
         if not cands:
             cands = [np.geomspace(lo * 3, hi / 3, len(free_t))]
         best = min(cands, key=lambda tt: (lambda tau: solve(tau, False)[1] + prior_cost(tau))(full_tau(np.log(tt))))
-        sol = least_squares(resid, np.clip(np.log(best), ulo + 1e-6, uhi - 1e-6),
+        u0 = np.clip(np.log(best), ulo + 1e-6, uhi - 1e-6)
+        if not np.all(np.isfinite(resid(u0))):
+            # a degenerate design (e.g. a SOC move whose charge column is all zero): nothing to fit
+            raise DataError(f"pulse set of {t[-1]:.4g} s: the model's terms are not finite at the start values "
+                            "(a degenerate set: no current change or no charge moved where one is expected)")
+        sol = least_squares(resid, u0,
                             bounds=(np.full(len(free_t), ulo), np.full(len(free_t), uhi)), method="trf",
                             x_scale=1.0, max_nfev=100 * len(free_t), jac=jac if analytic_jac else "2-point")
         u_opt, success = sol.x, bool(sol.success)
