@@ -85,18 +85,13 @@ def fit_set_factors(result, test: TestAnalysis, cd: CurrentDependence, *, max_nf
     *result*'s table model follow it (module docstring).  Empty where *result* has no model."""
     from scipy.optimize import least_squares
 
-    from .validation import edge_samples, pulse_sets
+    from .validation import edge_samples, pulse_sets, record_arrays
     model = getattr(result, "model", None)
     if model is None or test.steps is None or test.soc is None:
         return []
     n_rc = model.n_rc
     els = elements(n_rc)
-    df = test.df
-    time = df["test_time_second"].to_numpy(float)
-    cur = df["current_ampere"].to_numpy(float)
-    v = df["voltage_volt"].to_numpy(float)
-    col = test.temperature_column
-    Tm = df[col].to_numpy(float) if col is not None else None
+    time, cur, v, Tm = record_arrays(test)
     use_thermal = bool(result.thermal.identifiable) and Tm is not None
     ps = test.ocv_points["soc"].to_numpy(float) if test.ocv_points is not None and len(test.ocv_points) else None
     lo = np.nanmin(ps) if ps is not None else -np.inf

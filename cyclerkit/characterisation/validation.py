@@ -118,15 +118,20 @@ def validate(result: CharacterisationResult, partial: bool, *,
                                                     "rmse_pulses_mV", "n_pulse_samples"])
 
 
+def record_arrays(t: TestAnalysis) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None]:
+    """Time (s), current (A, + = charge), voltage (V) and measured cell temperature (degC, or
+    None without a temperature column) of a test's record, as float arrays."""
+    df = t.df
+    col = t.temperature_column
+    return (df["test_time_second"].to_numpy(float), df["current_ampere"].to_numpy(float),
+            df["voltage_volt"].to_numpy(float), df[col].to_numpy(float) if col is not None else None)
+
+
 def _validate_test(result: CharacterisationResult, t: TestAnalysis, model, use_thermal: bool) -> list[dict]:
     """Validation rows of *t* (one per input file); its decimated trace into ``result.validation_traces``."""
     rows = []
     df = t.df
-    time = df["test_time_second"].to_numpy(float)
-    cur = df["current_ampere"].to_numpy(float)
-    v = df["voltage_volt"].to_numpy(float)
-    col = t.temperature_column
-    Tm = df[col].to_numpy(float) if col is not None else None
+    time, cur, v, Tm = record_arrays(t)
     amb = df["ambient_temperature_celsius"].to_numpy(float) if "ambient_temperature_celsius" in df.columns \
         else None
     sim = np.full(v.size, np.nan)
@@ -134,7 +139,7 @@ def _validate_test(result: CharacterisationResult, t: TestAnalysis, model, use_t
         ta = t.temperature_C
         if amb is not None and np.isfinite(amb[a:b]).any():
             ta = float(np.nanmean(amb[a:b]))
-        elif Tm is not None and col != "ambient_temperature_celsius" and np.isfinite(Tm[a:b]).any():
+        elif Tm is not None and t.temperature_column != "ambient_temperature_celsius" and np.isfinite(Tm[a:b]).any():
             ta = float(np.nanmin(Tm[a:b]))
         t0 = float(Tm[a]) if Tm is not None and np.isfinite(Tm[a]) else ta
         sim[a:b] = simulate_rows(model, time, cur, a, b, t.steps, soc0=float(t.soc[a]), temperature0_C=t0,
