@@ -89,12 +89,17 @@ from .thermal import not_identifiable
 from .validation import validate as run_validation
 
 
+def _where(test: TestAnalysis) -> str:
+    """The files and temperature of *test*, as its flags name them."""
+    return f"{', '.join(Path(f).name for f in test.files)} ({test.temperature_C:.1f} degC)"
+
+
 def _stage(test: TestAnalysis, name: str, partial: bool, fn, *args, **kw):
     """Run one analysis stage; under partial, record a DataError as a flag and return None."""
     try:
         return fn(*args, **kw)
     except DataError as exc:
-        msg = f"{', '.join(Path(f).name for f in test.files)} ({test.temperature_C:.1f} degC): {name}: {exc}"
+        msg = f"{_where(test)}: {name}: {exc}"
         if not partial:
             raise DataError(msg) from exc
         test.flags.append(msg)
@@ -138,7 +143,7 @@ def analyse_soc(test: TestAnalysis, capacity_Ah: float, eta: float, *, partial: 
     if moves:
         row, gap_s, v0, v1 = moves[0]
         test.flags.append(
-            f"{', '.join(Path(f).name for f in test.files)} ({test.temperature_C:.1f} degC): SOC: {len(moves)} "
+            f"{_where(test)}: SOC: {len(moves)} "
             f"unlogged gap(s) across which the rest voltage moved (first: {gap_s / 3600:.3g} h before row {row}, "
             f"{v0:.3f} -> {v1:.3f} V) and no capacity counter gives the charge: the SOC counted after them is "
             "not the cell's, so the tables' SOC axis is not either; characterise each part alone with its own "

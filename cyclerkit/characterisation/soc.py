@@ -30,7 +30,7 @@ import numpy as np
 import pandas as pd
 
 from ..errors import DataError
-from .segment import interval_charge_Ah, segment_steps
+from .segment import gap_mask, interval_charge_Ah, segment_steps
 
 #: Voltage window (V) for "at the cut-off" / "at the top of charge".
 LIMIT_TOL_V = 0.02
@@ -332,7 +332,6 @@ def unlogged_soc_moves(df: pd.DataFrame, steps: pd.DataFrame, *, min_move_V: flo
     list of (row, gap_s, v_before_V, v_after_V)
         *row* is the first row after the gap.
     """
-    from .segment import gap_mask
     t = df["test_time_second"].to_numpy(dtype=float)
     if t.size < 3 or len(steps) < 2:
         return []
